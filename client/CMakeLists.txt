@@ -1,0 +1,6 @@
+# client/: mtctl. Subfolders are added as they exist.
+foreach(dir ctl)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

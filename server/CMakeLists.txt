@@ -1,0 +1,6 @@
+# server/: the coordinator (mtcoord). Subfolders are added as they exist.
+foreach(dir sweep store lease artifacts service cli)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
+    add_subdirectory(${dir})
+  endif()
+endforeach()

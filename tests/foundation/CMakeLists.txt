@@ -1,0 +1,6 @@
+if(MTMARL_WITH_TORCH)
+  mtmarl_cc_test(NAME blas_test SRCS blas_test.cc DEPS mtmarl_common TORCH)
+endif()
+if(NOT MTMARL_TRAINING_CORE_ONLY)
+  mtmarl_cc_test(NAME proto_test SRCS proto_test.cc DEPS mtmarl_proto)
+endif()
