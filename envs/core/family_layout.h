@@ -1,0 +1,67 @@
+// File: envs/core/family_layout.h
+//
+// One observation width and one action space for every task of a family, so a
+// single model trains on all of them (models spec §6.1-6.3). Built from the
+// tasks' ObsBlock lists: each block is padded to its largest count over the
+// tasks with the block's own "absent" value; actions are padded to the largest
+// action count (padded actions are illegal); agents to the largest team N_max.
+// Optionally a one-hot agent id of size N_max is prepended to each row.
+// Immutable after Create; thread-safe.
+#ifndef MTMARL_ENVS_CORE_FAMILY_LAYOUT_H_
+#define MTMARL_ENVS_CORE_FAMILY_LAYOUT_H_
+
+#include <cstdint>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/types/span.h"
+#include "envs/core/task.h"
+
+namespace mtmarl::envs {
+
+class FamilyLayout {
+ public:
+  // REQUIRES nothing; INVALID_ARGUMENT if `tasks` is empty, mixes families, or
+  // their block lists disagree in names/widths.
+  static absl::StatusOr<FamilyLayout> Create(absl::Span<const Task* const> tasks,
+                                             bool with_agent_id = true);
+
+  int max_agents() const { return max_agents_; }
+  int max_actions() const { return max_actions_; }
+  // Padded per-agent row width, including the agent id block when enabled.
+  int obs_width() const { return obs_width_; }
+  bool with_agent_id() const { return with_agent_id_; }
+  const std::vector<const Task*>& tasks() const { return tasks_; }
+  // Index of `task` in tasks(), or -1.
+  int IndexOf(const Task* task) const;
+
+  // Pads one agent's native observation row of task `task_index` into `out`
+  // (obs_width floats). `agent` selects the id one-hot.
+  void PadObservation(int task_index, int agent, absl::Span<const float> native,
+                      absl::Span<float> out) const;
+  // Pads all agents: native [N, obs_dim] -> padded [max_agents, obs_width];
+  // rows >= N are all zero (an absent agent, §6.1).
+  void PadObservations(int task_index, absl::Span<const float> native,
+                       absl::Span<float> out) const;
+  // Pads masks: native [N, A] -> [max_agents, max_actions]; padded actions
+  // are 0; absent agents allow only action 0.
+  void PadActionMasks(int task_index, absl::Span<const uint8_t> native,
+                      absl::Span<uint8_t> out) const;
+
+ private:
+  struct BlockCopy {
+    int src_offset, dst_offset, count, max_count, width, block;
+  };
+  std::vector<const Task*> tasks_;
+  std::vector<std::vector<BlockCopy>> copies_;  // per task
+  std::vector<std::vector<float>> pads_;        // per block of the family
+  std::vector<int> block_max_count_;
+  int max_agents_ = 0;
+  int max_actions_ = 0;
+  int obs_width_ = 0;
+  bool with_agent_id_ = true;
+};
+
+}  // namespace mtmarl::envs
+
+#endif  // MTMARL_ENVS_CORE_FAMILY_LAYOUT_H_

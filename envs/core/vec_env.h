@@ -1,0 +1,79 @@
+// File: envs/core/vec_env.h
+//
+// VecEnv steps B env instances together, with auto-reset, optionally over a
+// thread pool, writing straight into caller-owned batch buffers in the padded
+// family layout [B, N_max, ...] that the sampler and evaluator use. Instances
+// may be of different tasks of one family (e.g. the evaluator runs every test
+// task's episodes in one VecEnv).
+//
+// Auto-reset: after a step where instance b ended (terminated or truncated),
+// the returned flags say so and the observation written is the first one of
+// the next episode; `rewards`/`team_rewards` are those of the final step.
+//
+// Thread-safety: one caller at a time; internally parallel across instances.
+#ifndef MTMARL_ENVS_CORE_VEC_ENV_H_
+#define MTMARL_ENVS_CORE_VEC_ENV_H_
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "absl/types/span.h"
+#include "envs/core/env.h"
+#include "envs/core/family_layout.h"
+#include "envs/core/task.h"
+
+namespace mtmarl::envs {
+
+struct VecEnvConfig {
+  uint64_t seed = 0;       // instance b is seeded with (seed, first_instance + b)
+  uint64_t first_instance = 0;
+  int num_threads = 1;     // 1 = step in the calling thread
+  bool auto_reset = true;  // false: finished instances stay terminal until ResetInstance
+};
+
+// Caller-owned buffers for one batch step; sizes in the family layout.
+struct VecStepBuffers {
+  absl::Span<float> obs;           // [B, N_max, obs_width]
+  absl::Span<uint8_t> masks;       // [B, N_max, max_actions]
+  absl::Span<float> rewards;       // [B, N_max] per-agent rewards (0 for absent agents)
+  absl::Span<float> team_rewards;  // [B]
+  absl::Span<uint8_t> terminated;  // [B]
+  absl::Span<uint8_t> truncated;   // [B]
+};
+
+class VecEnv {
+ public:
+  // `instance_tasks[b]` is the task of instance b; all must be in `layout`.
+  static absl::StatusOr<std::unique_ptr<VecEnv>> Create(
+      const FamilyLayout& layout, std::vector<const Task*> instance_tasks,
+      const VecEnvConfig& config);
+  ~VecEnv();
+  VecEnv(const VecEnv&) = delete;
+  VecEnv& operator=(const VecEnv&) = delete;
+
+  int batch_size() const;
+  const FamilyLayout& layout() const;
+  const Task& task(int b) const;
+  Env& env(int b);
+  const Env& env(int b) const;
+
+  // Resets every instance and writes the first observations and masks
+  // (other fields of `out` are zeroed).
+  void ResetAll(const VecStepBuffers& out);
+  // Steps all instances. `actions` is [B, N_max]; entries of absent agents are
+  // ignored.
+  void Step(absl::Span<const int32_t> actions, const VecStepBuffers& out);
+  // Episode counters of instance b's last finished episode.
+  EpisodeInfo last_episode_info(int b) const;
+
+ private:
+  VecEnv() = default;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace mtmarl::envs
+
+#endif  // MTMARL_ENVS_CORE_VEC_ENV_H_
