@@ -24,39 +24,45 @@
 
 namespace mtmarl::envs {
 
+class Canvas;  // envs/core/canvas.h
+
 // One block of a per-agent observation vector: `count` entities of `width`
 // features each, e.g. LBF's food block (F entities x (row, col, level)).
 // `pad` (size width) is the value an absent / unseen entity has, used to pad
 // the block to the largest count over the tasks of one family.
 struct ObsBlock {
-  std::string name;        // "food", "self", "agents", "allies", "enemies", "features"
-  int count = 1;           // entities in this block for this task
-  int width = 0;           // features per entity
+  std::string
+      name;       // "food", "self", "agents", "allies", "enemies", "features"
+  int count = 1;  // entities in this block for this task
+  int width = 0;  // features per entity
   std::vector<float> pad;  // width values for an absent entity
 };
 
 // Static facts of one task, computed from its config.
 struct EnvSpec {
-  std::string family;           // "lbf" | "rware" | "connector" | "smax"
-  int num_agents = 0;           // N
-  int obs_dim = 0;              // native per-agent observation width (no agent id)
-  int num_actions = 0;          // A
-  int time_limit = 0;           // steps before truncation (or env-specific end, see spec)
-  std::vector<ObsBlock> blocks; // layout of the observation; widths*counts sum to obs_dim
+  std::string family;   // "lbf" | "rware" | "connector" | "smax"
+  int num_agents = 0;   // N
+  int obs_dim = 0;      // native per-agent observation width (no agent id)
+  int num_actions = 0;  // A
+  int time_limit =
+      0;  // steps before truncation (or env-specific end, see spec)
+  std::vector<ObsBlock>
+      blocks;  // layout of the observation; widths*counts sum to obs_dim
 };
 
 // Result of one step (besides the observation/mask, read separately).
 struct StepResult {
-  float team_reward = 0.f;  // the reward the paper's return uses (spec §0.2, §8 c)
+  float team_reward =
+      0.f;  // the reward the paper's return uses (spec §0.2, §8 c)
   bool terminated = false;  // the env's own end condition
   bool truncated = false;   // time limit reached (and not terminated)
 };
 
 // Per-episode counters reported by evaluation (zero where not applicable).
 struct EpisodeInfo {
-  int deliveries = 0;   // RWARE: shelves delivered
-  int connections = 0;  // Connector: agents connected
-  bool won = false;     // SMAX: all enemies dead, allies alive
+  int deliveries = 0;          // RWARE: shelves delivered
+  int connections = 0;         // Connector: agents connected
+  bool won = false;            // SMAX: all enemies dead, allies alive
   double percent_eaten = 0.0;  // LBF
 };
 
@@ -77,8 +83,8 @@ class Env {
   // as the env's rules say (usually a no-op); they never crash.
   // `rewards` (size num_agents) receives the per-agent rewards.
   // After a terminated/truncated step the state stays terminal until Reset().
-  virtual void Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
-                    StepResult* result) = 0;
+  virtual void Step(absl::Span<const int32_t> actions,
+                    absl::Span<float> rewards, StepResult* result) = 0;
 
   // Writes [num_agents, obs_dim] row-major.
   virtual void WriteObservations(absl::Span<float> out) const = 0;
@@ -97,6 +103,12 @@ class Env {
 
   // ASCII rendering of the current state.
   virtual std::string Render() const = 0;
+
+  // Optional raster frame for animations (`mtenv render --gif`): resize
+  // `canvas` and paint cells as colored squares (envs/core/canvas.h). Return
+  // false (the default) to let the caller use the generic fallback, which
+  // draws Render()'s characters as squares (DrawTextFrame).
+  virtual bool DrawFrame(Canvas* canvas) const { return false; }
 
   virtual std::unique_ptr<Env> Clone() const = 0;
 };

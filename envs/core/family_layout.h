@@ -23,8 +23,8 @@ class FamilyLayout {
  public:
   // REQUIRES nothing; INVALID_ARGUMENT if `tasks` is empty, mixes families, or
   // their block lists disagree in names/widths.
-  static absl::StatusOr<FamilyLayout> Create(absl::Span<const Task* const> tasks,
-                                             bool with_agent_id = true);
+  static absl::StatusOr<FamilyLayout> Create(
+      absl::Span<const Task* const> tasks, bool with_agent_id = true);
 
   int max_agents() const { return max_agents_; }
   int max_actions() const { return max_actions_; }

@@ -29,13 +29,18 @@ class Policy {
   virtual void Act(const Env& env, Rng& rng, absl::Span<int32_t> actions) = 0;
 };
 
-// Uniform among each agent's legal actions.
+// Uniform among each agent's legal actions (one rng.Below per agent, in agent
+// order).
 std::unique_ptr<Policy> MakeRandomPolicy();
 
 // Behaviour policy of quality q in [0, 1]: each agent independently takes the
 // expert's action with probability q, else a uniformly random legal action.
-// q = 1 is the expert, q = 0 is MakeRandomPolicy().
-std::unique_ptr<Policy> MakeQualityPolicy(std::unique_ptr<Policy> expert, double quality);
+// q = 1 is the expert, q = 0 is MakeRandomPolicy() (draw for draw: the expert
+// is then not consulted). For 0 < q < 1 the expert acts first, then each agent
+// draws rng.Bernoulli(q) and, on failure, a random legal action. Reset() is
+// forwarded to the expert.
+std::unique_ptr<Policy> MakeQualityPolicy(std::unique_ptr<Policy> expert,
+                                          double quality);
 
 }  // namespace mtmarl::envs
 

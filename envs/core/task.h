@@ -15,6 +15,8 @@
 #include <utility>
 #include <vector>
 
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "envs/core/env.h"
 #include "envs/core/policy.h"
 #include "nlohmann/json.hpp"
@@ -39,10 +41,17 @@ struct Task {
   float value_max = 1.f;
 
   // Creates an env seeded with (seed, instance), already Reset().
-  std::function<std::unique_ptr<Env>(uint64_t seed, uint64_t instance)> make_env;
+  std::function<std::unique_ptr<Env>(uint64_t seed, uint64_t instance)>
+      make_env;
   // Creates the family's scripted expert for this task.
   std::function<std::unique_ptr<Policy>()> make_expert;
 };
+
+// Builds a policy for `task` from a short spec: "expert", "random", or
+// "quality=Q" with Q in [0, 1] (MakeQualityPolicy over the task's expert).
+// INVALID_ARGUMENT names the accepted forms.
+absl::StatusOr<std::unique_ptr<Policy>> MakePolicyFromSpec(
+    const Task& task, absl::string_view spec);
 
 }  // namespace mtmarl::envs
 

@@ -10,6 +10,19 @@
 // the returned flags say so and the observation written is the first one of
 // the next episode; `rewards`/`team_rewards` are those of the final step.
 //
+// Seeding: instance b's env is created by task.make_env(seed, first_instance
+// + b); ResetAll() re-seeds every env with that pair before resetting, so a
+// VecEnv's trajectories depend only on (config, tasks, actions), never on the
+// number of threads or on how often ResetAll was called before.
+//
+// Threads: with num_threads = K > 1, K-1 persistent worker threads plus the
+// caller each step one contiguous slice of the instances; Step() returns when
+// all slices are done. Nothing is allocated per step (native observation and
+// mask scratch buffers are sized in Create).
+//
+// Actions: entries of absent agents are ignored; an out-of-range action of a
+// real agent (e.g. a padded action index) is replaced by action 0.
+//
 // Thread-safety: one caller at a time; internally parallel across instances.
 #ifndef MTMARL_ENVS_CORE_VEC_ENV_H_
 #define MTMARL_ENVS_CORE_VEC_ENV_H_
@@ -27,17 +40,19 @@
 namespace mtmarl::envs {
 
 struct VecEnvConfig {
-  uint64_t seed = 0;       // instance b is seeded with (seed, first_instance + b)
+  uint64_t seed = 0;  // instance b is seeded with (seed, first_instance + b)
   uint64_t first_instance = 0;
-  int num_threads = 1;     // 1 = step in the calling thread
-  bool auto_reset = true;  // false: finished instances stay terminal until ResetInstance
+  int num_threads = 1;  // 1 = step in the calling thread
+  bool auto_reset =
+      true;  // false: finished instances stay terminal until ResetInstance
 };
 
 // Caller-owned buffers for one batch step; sizes in the family layout.
 struct VecStepBuffers {
-  absl::Span<float> obs;           // [B, N_max, obs_width]
-  absl::Span<uint8_t> masks;       // [B, N_max, max_actions]
-  absl::Span<float> rewards;       // [B, N_max] per-agent rewards (0 for absent agents)
+  absl::Span<float> obs;      // [B, N_max, obs_width]
+  absl::Span<uint8_t> masks;  // [B, N_max, max_actions]
+  absl::Span<float>
+      rewards;  // [B, N_max] per-agent rewards (0 for absent agents)
   absl::Span<float> team_rewards;  // [B]
   absl::Span<uint8_t> terminated;  // [B]
   absl::Span<uint8_t> truncated;   // [B]
@@ -65,8 +80,18 @@ class VecEnv {
   // Steps all instances. `actions` is [B, N_max]; entries of absent agents are
   // ignored.
   void Step(absl::Span<const int32_t> actions, const VecStepBuffers& out);
+  // Resets one instance (without re-seeding) and writes its slice of `out`
+  // (obs/masks; rewards, team reward and flags zeroed). For auto_reset =
+  // false, or to abandon an episode.
+  void ResetInstance(int b, const VecStepBuffers& out);
   // Episode counters of instance b's last finished episode.
   EpisodeInfo last_episode_info(int b) const;
+  // Return (sum of team rewards) and length of instance b's last finished
+  // episode; 0 before the first one finished.
+  double last_episode_return(int b) const;
+  int last_episode_length(int b) const;
+  // Number of episodes instance b has finished since Create/ResetAll.
+  int64_t episodes_finished(int b) const;
 
  private:
   VecEnv() = default;

@@ -1,0 +1,209 @@
+#include "envs/core/vec_env.h"
+
+#include <algorithm>
+#include <vector>
+
+#include "envs/common/status_matchers.h"
+#include "envs/core/toy_env_for_test.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+
+namespace mtmarl::envs {
+namespace {
+
+using ::mtmarl::testing::StatusIs;
+using toy::MakeToyTask;
+using toy::ToyEnv;
+
+// Batch buffers for a layout and batch size.
+struct Buffers {
+  Buffers(const FamilyLayout& l, int b)
+      : obs(b * l.max_agents() * l.obs_width()),
+        masks(b * l.max_agents() * l.max_actions()),
+        rewards(b * l.max_agents()),
+        team(b),
+        term(b),
+        trunc(b) {}
+  VecStepBuffers View() {
+    return {absl::MakeSpan(obs),     absl::MakeSpan(masks),
+            absl::MakeSpan(rewards), absl::MakeSpan(team),
+            absl::MakeSpan(term),    absl::MakeSpan(trunc)};
+  }
+  std::vector<float> obs;
+  std::vector<uint8_t> masks;
+  std::vector<float> rewards, team;
+  std::vector<uint8_t> term, trunc;
+};
+
+class VecEnvTest : public ::testing::Test {
+ protected:
+  VecEnvTest()
+      : small_(MakeToyTask("s", 2, 3, 4)), big_(MakeToyTask("b", 4, 5, 100)) {
+    std::vector<const Task*> tasks = {&small_, &big_};
+    layout_ = *FamilyLayout::Create(tasks, true);
+  }
+  std::unique_ptr<VecEnv> Make(int batch, int threads, bool auto_reset = true) {
+    std::vector<const Task*> inst;
+    for (int b = 0; b < batch; ++b)
+      inst.push_back(b % 2 == 0 ? &small_ : &big_);
+    VecEnvConfig config;
+    config.seed = 42;
+    config.num_threads = threads;
+    config.auto_reset = auto_reset;
+    auto vec = VecEnv::Create(layout_, inst, config);
+    EXPECT_TRUE(vec.ok()) << vec.status();
+    return std::move(vec).value();
+  }
+  // Deterministic pseudo-random actions (legal or not, incl. padded ones).
+  static void Actions(int step, std::vector<int32_t>* a) {
+    for (size_t k = 0; k < a->size(); ++k)
+      (*a)[k] = static_cast<int32_t>((step * 7 + k * 3) % 6);
+  }
+  Task small_, big_;
+  FamilyLayout layout_;
+};
+
+TEST_F(VecEnvTest, PaddingIsInvisible) {
+  auto vec = Make(4, 1);
+  Buffers buf(layout_, 4);
+  vec->ResetAll(buf.View());
+  std::vector<int32_t> actions(4 * layout_.max_agents());
+  const int w = layout_.obs_width(), n_max = layout_.max_agents(),
+            a_max = layout_.max_actions();
+  for (int step = 0; step < 20; ++step) {
+    Actions(step, &actions);
+    vec->Step(actions, buf.View());
+    for (int b = 0; b < 4; ++b) {
+      const EnvSpec& spec = vec->env(b).spec();
+      std::vector<float> native(spec.num_agents * spec.obs_dim);
+      vec->env(b).WriteObservations(absl::MakeSpan(native));
+      std::vector<uint8_t> mask(spec.num_agents * spec.num_actions);
+      vec->env(b).WriteActionMasks(absl::MakeSpan(mask));
+      for (int i = 0; i < n_max; ++i) {
+        const float* row = buf.obs.data() + (b * n_max + i) * w;
+        const uint8_t* m = buf.masks.data() + (b * n_max + i) * a_max;
+        if (i >= spec.num_agents) {
+          for (int k = 0; k < w; ++k) ASSERT_EQ(row[k], 0.f);
+          ASSERT_EQ(m[0], 1);
+          for (int k = 1; k < a_max; ++k) ASSERT_EQ(m[k], 0);
+          ASSERT_EQ(buf.rewards[b * n_max + i], 0.f);
+          continue;
+        }
+        for (int k = 0; k < n_max; ++k) ASSERT_EQ(row[k], k == i ? 1.f : 0.f);
+        // Native features appear unchanged: self block, then others + pads.
+        ASSERT_EQ(row[n_max + 0], native[i * spec.obs_dim + 0]);
+        ASSERT_EQ(row[n_max + 1], native[i * spec.obs_dim + 1]);
+        for (int k = 0; k < n_max - 1; ++k) {
+          const float expect =
+              k < spec.num_agents - 1 ? native[i * spec.obs_dim + 2 + k] : -1.f;
+          ASSERT_EQ(row[n_max + 2 + k], expect);
+        }
+        for (int k = 0; k < a_max; ++k) {
+          ASSERT_EQ(m[k],
+                    k < spec.num_actions ? mask[i * spec.num_actions + k] : 0);
+        }
+      }
+    }
+  }
+}
+
+TEST_F(VecEnvTest, SameResultsWithOneOrTwoThreads) {
+  auto one = Make(7, 1);
+  auto two = Make(7, 2);
+  Buffers b1(layout_, 7), b2(layout_, 7);
+  one->ResetAll(b1.View());
+  two->ResetAll(b2.View());
+  std::vector<int32_t> actions(7 * layout_.max_agents());
+  int ends = 0;
+  for (int step = 0; step < 200; ++step) {
+    Actions(step, &actions);
+    one->Step(actions, b1.View());
+    two->Step(actions, b2.View());
+    ASSERT_EQ(b1.obs, b2.obs) << "step " << step;
+    ASSERT_EQ(b1.masks, b2.masks);
+    ASSERT_EQ(b1.rewards, b2.rewards);
+    ASSERT_EQ(b1.team, b2.team);
+    ASSERT_EQ(b1.term, b2.term);
+    ASSERT_EQ(b1.trunc, b2.trunc);
+    for (uint8_t t : b1.term) ends += t;
+  }
+  EXPECT_GT(ends, 50);  // many auto-resets happened along the way
+}
+
+TEST_F(VecEnvTest, AutoResetWritesFirstObservationOfNextEpisode) {
+  auto vec = Make(2, 1);
+  Buffers buf(layout_, 2);
+  vec->ResetAll(buf.View());
+  const auto& toy = static_cast<const ToyEnv&>(vec->env(0));
+  const int drawn = toy.episode_length();
+  const int length = std::min(drawn, 4);  // the small task truncates at 4
+  std::vector<int32_t> actions(2 * layout_.max_agents(), 2);
+  const int w = layout_.obs_width(), n_max = layout_.max_agents();
+  for (int t = 1; t <= length; ++t) {
+    vec->Step(actions, buf.View());
+    if (t < length) {
+      ASSERT_EQ(buf.term[0] + buf.trunc[0], 0);
+      ASSERT_EQ(buf.obs[n_max], static_cast<float>(t));  // step_count feature
+    }
+  }
+  EXPECT_EQ(buf.term[0] + buf.trunc[0], 1);
+  EXPECT_EQ(buf.trunc[0], drawn > 4 ? 1 : 0);
+  EXPECT_EQ(buf.team[0], 4.f);  // reward of the final step (2 agents x 2)
+  EXPECT_EQ(buf.rewards[0], 2.f);
+  EXPECT_EQ(buf.obs[n_max], 0.f);  // first observation of the next episode
+  EXPECT_EQ(buf.obs[n_max + 2],
+            1.f);  // other's last action reset to 0 -> 0 + 1
+  EXPECT_EQ(vec->env(0).step_count(), 0);
+  EXPECT_EQ(vec->episodes_finished(0), 1);
+  EXPECT_EQ(vec->last_episode_length(0), length);
+  EXPECT_DOUBLE_EQ(vec->last_episode_return(0), 4.0 * length);
+  EXPECT_EQ(vec->last_episode_info(0).deliveries,
+            2);  // make_env + ResetAll reset once each
+  (void)w;
+}
+
+TEST_F(VecEnvTest, WithoutAutoResetStaysTerminalUntilResetInstance) {
+  auto vec = Make(2, 2, /*auto_reset=*/false);
+  Buffers buf(layout_, 2);
+  vec->ResetAll(buf.View());
+  std::vector<int32_t> actions(2 * layout_.max_agents(), 1);
+  for (int t = 0; t < 10; ++t) vec->Step(actions, buf.View());
+  EXPECT_EQ(buf.term[0] + buf.trunc[0], 1);
+  EXPECT_EQ(buf.team[0], 0.f);
+  EXPECT_GT(vec->env(0).step_count(), 0);
+  vec->ResetInstance(0, buf.View());
+  EXPECT_EQ(buf.term[0] + buf.trunc[0], 0);
+  EXPECT_EQ(vec->env(0).step_count(), 0);
+}
+
+TEST_F(VecEnvTest, ResetAllReseeds) {
+  auto vec = Make(3, 1);
+  Buffers buf(layout_, 3);
+  std::vector<int32_t> actions(3 * layout_.max_agents(), 0);
+  std::vector<std::vector<uint8_t>> runs;
+  for (int rep = 0; rep < 2; ++rep) {
+    vec->ResetAll(buf.View());
+    std::vector<uint8_t> ends;
+    for (int t = 0; t < 30; ++t) {
+      vec->Step(actions, buf.View());
+      ends.insert(ends.end(), buf.term.begin(), buf.term.end());
+    }
+    runs.push_back(ends);
+  }
+  EXPECT_EQ(runs[0], runs[1]);
+}
+
+TEST_F(VecEnvTest, RejectsTasksOutsideTheLayout) {
+  Task stranger = MakeToyTask("x", 2, 3);
+  std::vector<const Task*> inst = {&small_, &stranger};
+  EXPECT_THAT(VecEnv::Create(layout_, inst, VecEnvConfig()),
+              StatusIs(absl::StatusCode::kInvalidArgument));
+  VecEnvConfig bad;
+  bad.num_threads = 0;
+  std::vector<const Task*> ok = {&small_};
+  EXPECT_THAT(VecEnv::Create(layout_, ok, bad),
+              StatusIs(absl::StatusCode::kInvalidArgument));
+}
+
+}  // namespace
+}  // namespace mtmarl::envs
