@@ -1,0 +1,538 @@
+#include "client/report/report.h"
+
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <set>
+#include <sstream>
+
+#include "absl/status/status.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "client/ctl/stats.h"
+#include "envs/common/file_util.h"
+#include "envs/common/status_macros.h"
+#include "nlohmann/json.hpp"
+
+namespace mtmarl::report {
+namespace {
+
+// Sweep axis names as the coordinator stores them in EvalRow::params.
+constexpr char kTrainTasksAxis[] = "train_tasks";
+constexpr char kRolloutsAxis[] = "dataset.rollouts";
+constexpr char kEmbedAxis[] = "model.embed_dim";
+constexpr char kQualityAxis[] = "dataset.quality";
+
+std::optional<double> NumericParam(const ctl::EvalRow& row,
+                                   const std::string& axis) {
+  auto it = row.params.find(axis);
+  if (it == row.params.end()) return std::nullopt;
+  if (it->second.is_number()) return it->second.get<double>();
+  if (it->second.is_array()) return static_cast<double>(it->second.size());
+  return std::nullopt;
+}
+
+// Per seed: mean over tasks. Across seeds: mean and stderr.
+SeedStat StatOverSeeds(const std::vector<const ctl::EvalRow*>& rows) {
+  std::map<long long, std::pair<double, int>> per_seed;
+  SeedStat stat;
+  for (const auto* row : rows) {
+    auto& [sum, count] = per_seed[row->seed];
+    sum += row->normalized;
+    ++count;
+    stat.episodes = std::max<long long>(stat.episodes, row->episodes);
+  }
+  std::vector<double> values;
+  for (const auto& [seed, sc] : per_seed)
+    values.push_back(sc.first / sc.second);
+  const ctl::Summary summary = ctl::Summarize(values);
+  stat.n = summary.n;
+  stat.mean = summary.mean;
+  // One seed has no spread to show: plot it without a band.
+  stat.stderr_ = summary.n > 1 ? summary.stderr_ : 0.0;
+  return stat;
+}
+
+std::string Fmt(double v, int digits = 3) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.*f", digits, v);
+  return buf;
+}
+
+std::string NoteOf(const std::vector<Series>& series) {
+  int n_min = 1 << 30, n_max = 0;
+  long long episodes = 0;
+  for (const auto& s : series) {
+    for (const auto& [x, st] : s.points) {
+      n_min = std::min(n_min, st.n), n_max = std::max(n_max, st.n);
+      episodes = std::max(episodes, st.episodes);
+    }
+  }
+  if (n_max == 0) return "no data";
+  const std::string n =
+      n_min == n_max ? absl::StrCat(n_max) : absl::StrCat(n_min, "-", n_max);
+  return absl::StrCat("n = ", n, " seeds, ", episodes, " episodes per task");
+}
+
+absl::Status RunGnuplot(const std::string& gnuplot,
+                        const std::string& script_path) {
+  const std::string command =
+      absl::StrCat(gnuplot, " '", script_path, "' 2>&1");
+  FILE* pipe = popen(command.c_str(), "r");
+  if (pipe == nullptr)
+    return absl::InternalError(absl::StrCat("cannot run ", gnuplot));
+  std::string output;
+  char buf[512];
+  while (fgets(buf, sizeof(buf), pipe) != nullptr) output += buf;
+  const int rc = pclose(pipe);
+  if (rc != 0) {
+    return absl::InternalError(absl::StrCat("gnuplot failed on ", script_path,
+                                            " (exit ", WEXITSTATUS(rc),
+                                            "): ", output));
+  }
+  return absl::OkStatus();
+}
+
+// Writes `<name>.dat` + `<name>.gp` and renders `<name>.png` and `<name>.svg`.
+absl::Status Plot(const ReportConfig& config, const std::string& name,
+                  const std::string& data, const std::string& body,
+                  ReportFiles* files) {
+  const std::string base = config.out_dir + "/" + name;
+  RETURN_IF_ERROR(WriteFileAtomic(base + ".dat", data));
+  for (const char* terminal : {"png", "svg"}) {
+    std::ostringstream gp;
+    if (std::string(terminal) == "png") {
+      gp << "set terminal pngcairo size 1200,500 font 'sans,10'\n";
+    } else {
+      gp << "set terminal svg size 1200,500 font 'sans,10' dynamic\n";
+    }
+    gp << "set output '" << base << "." << terminal << "'\n";
+    gp << "datafile = '" << base << ".dat'\n";
+    gp << "set key outside right\nset grid\n" << body;
+    const std::string script = base + "." + terminal + ".gp";
+    RETURN_IF_ERROR(WriteFileAtomic(script, gp.str()));
+    RETURN_IF_ERROR(RunGnuplot(config.gnuplot, script));
+    std::remove(script.c_str());
+    files->files.push_back(name + "." + terminal);
+  }
+  return absl::OkStatus();
+}
+
+// Line plot with stderr bands, one panel per split (train | test) as in the
+// paper's figures; series are data-file indices (blank-line pairs).
+std::string LinePlotBody(const std::vector<Series>& series,
+                         const std::string& xlabel, const std::string& title,
+                         bool logx) {
+  std::set<std::string, std::greater<>> splits;  // "train" panel first
+  std::map<std::string, int> color;  // one colour per algorithm across panels
+  for (const auto& s : series) {
+    splits.insert(s.split);
+    color.emplace(s.algo, static_cast<int>(color.size()) + 1);
+  }
+  std::ostringstream gp;
+  gp << "set ylabel 'normalised return'\nset xlabel '" << xlabel << "'\n";
+  gp << (logx ? "set logscale x 2\n" : "set xtics 1\n");
+  gp << "set style fill transparent solid 0.2 noborder\n";
+  gp << "set multiplot layout 1," << splits.size() << " title '" << title
+     << "'\n";
+  for (const auto& split : splits) {
+    gp << "set title '" << split << " tasks'\nplot ";
+    bool first = true;
+    for (size_t i = 0; i < series.size(); ++i) {
+      const auto& s = series[i];
+      if (s.split != split) continue;
+      if (!first) gp << ", ";
+      first = false;
+      gp << "datafile index " << i
+         << " using 1:($2-$3):($2+$3) with filledcurves lc " << color[s.algo]
+         << " notitle, datafile index " << i
+         << " using 1:2 with linespoints lw 2 pt 7 lc " << color[s.algo]
+         << " title '" << s.algo << "'";
+    }
+    gp << "\n";
+  }
+  gp << "unset multiplot\n";
+  return gp.str();
+}
+
+std::string SeriesData(const std::vector<Series>& series) {
+  std::ostringstream data;
+  for (const auto& s : series) {
+    data << "# " << s.env << " " << s.algo << " " << s.split << "\n";
+    for (const auto& [x, st] : s.points) {
+      data << x << " " << st.mean << " " << st.stderr_ << " " << st.n << "\n";
+    }
+    data << "\n\n";
+  }
+  return data.str();
+}
+
+nlohmann::json SeriesJson(const std::vector<Series>& series) {
+  nlohmann::json out = nlohmann::json::array();
+  for (const auto& s : series) {
+    nlohmann::json points = nlohmann::json::array();
+    for (const auto& [x, st] : s.points) {
+      points.push_back({{"x", x},
+                        {"mean", st.mean},
+                        {"stderr", st.stderr_},
+                        {"n", st.n},
+                        {"episodes", st.episodes}});
+    }
+    out.push_back({{"env", s.env},
+                   {"algo", s.algo},
+                   {"split", s.split},
+                   {"points", points}});
+  }
+  return out;
+}
+
+std::vector<Series> SeriesOfEnv(const std::vector<Series>& all,
+                                const std::string& env) {
+  std::vector<Series> out;
+  for (const auto& s : all) {
+    if (s.env == env) out.push_back(s);
+  }
+  return out;
+}
+
+std::set<std::string> EnvsOf(const std::vector<ctl::EvalRow>& rows) {
+  std::set<std::string> envs;
+  for (const auto& row : rows) envs.insert(row.env);
+  return envs;
+}
+
+}  // namespace
+
+std::vector<Series> AggregateByAxis(const std::vector<ctl::EvalRow>& rows,
+                                    const std::string& axis) {
+  std::map<std::tuple<std::string, std::string, std::string>,
+           std::map<double, std::vector<const ctl::EvalRow*>>>
+      groups;
+  for (const auto& row : rows) {
+    const auto x = NumericParam(row, axis);
+    if (!x) continue;
+    groups[{row.env, row.algo, row.split}][*x].push_back(&row);
+  }
+  std::vector<Series> out;
+  for (const auto& [key, by_x] : groups) {
+    Series s;
+    std::tie(s.env, s.algo, s.split) = key;
+    for (const auto& [x, members] : by_x) s.points[x] = StatOverSeeds(members);
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
+  AggregateTable table;
+  // Test rows only; where a task-diversity axis exists, its largest value.
+  std::map<std::string, double> max_tasks;
+  for (const auto& row : rows) {
+    if (row.split != "test") continue;
+    if (auto n = NumericParam(row, kTrainTasksAxis)) {
+      max_tasks[row.env] = std::max(max_tasks[row.env], *n);
+    }
+  }
+  std::map<std::string, std::map<std::string, std::vector<const ctl::EvalRow*>>>
+      cells;
+  std::set<std::string> envs, algos;
+  for (const auto& row : rows) {
+    if (row.split != "test") continue;
+    auto it = max_tasks.find(row.env);
+    if (it != max_tasks.end() &&
+        NumericParam(row, kTrainTasksAxis) != it->second)
+      continue;
+    cells[row.algo][row.env].push_back(&row);
+    envs.insert(row.env);
+    algos.insert(row.algo);
+  }
+  table.envs.assign(envs.begin(), envs.end());
+  table.envs.push_back("combined");
+  table.algos.assign(algos.begin(), algos.end());
+  for (const auto& algo : table.algos) {
+    double sum = 0, var = 0;
+    int k = 0, n_min = 1 << 30;
+    for (const auto& env : envs) {
+      auto it = cells[algo].find(env);
+      if (it == cells[algo].end()) continue;
+      const SeedStat st = StatOverSeeds(it->second);
+      table.value[algo][env] = st;
+      sum += st.mean, var += st.stderr_ * st.stderr_, ++k;
+      n_min = std::min(n_min, st.n);
+    }
+    if (k == static_cast<int>(envs.size()) && k > 0) {
+      SeedStat combined;
+      combined.n = n_min;
+      combined.mean = sum / k;
+      combined.stderr_ = std::sqrt(var) / k;
+      table.value[algo]["combined"] = combined;
+    }
+  }
+  // Best (highest mean) per column in bold.
+  std::map<std::string, std::string> best;
+  for (const auto& env : table.envs) {
+    double top = -1e300;
+    for (const auto& algo : table.algos) {
+      auto it = table.value[algo].find(env);
+      if (it != table.value[algo].end() && it->second.mean > top) {
+        top = it->second.mean, best[env] = algo;
+      }
+    }
+  }
+  std::ostringstream md, tex;
+  md << "| algorithm | " << absl::StrJoin(table.envs, " | ") << " |\n|---|";
+  for (size_t i = 0; i < table.envs.size(); ++i) md << "---|";
+  md << "\n";
+  tex << "\\begin{tabular}{l" << std::string(table.envs.size(), 'c')
+      << "}\n\\toprule\n"
+      << "Algorithm & " << absl::StrJoin(table.envs, " & ")
+      << " \\\\\n\\midrule\n";
+  for (const auto& algo : table.algos) {
+    md << "| " << algo << " |";
+    tex << algo;
+    for (const auto& env : table.envs) {
+      auto it = table.value[algo].find(env);
+      if (it == table.value[algo].end()) {
+        md << " – |";
+        tex << " & --";
+        continue;
+      }
+      const std::string cell =
+          Fmt(it->second.mean) + " ± " + Fmt(it->second.stderr_);
+      const std::string tex_cell =
+          Fmt(it->second.mean) + " $\\pm$ " + Fmt(it->second.stderr_);
+      const bool bold = best[env] == algo;
+      md << " " << (bold ? "**" + cell + "**" : cell) << " |";
+      tex << " & " << (bold ? "\\textbf{" + tex_cell + "}" : tex_cell);
+    }
+    md << "\n";
+    tex << " \\\\\n";
+  }
+  tex << "\\bottomrule\n\\end{tabular}\n";
+  md << "\nTest tasks, normalised return (mean ± stderr over seeds; per seed "
+        "the mean over the "
+        "test tasks), at the largest number of training tasks of each env.\n";
+  table.markdown = md.str();
+  table.latex = tex.str();
+  return table;
+}
+
+absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
+                                        const ReportConfig& config) {
+  if (rows.empty())
+    return absl::InvalidArgumentError("no result rows to report on");
+  if (config.out_dir.empty())
+    return absl::InvalidArgumentError("--out directory is empty");
+  RETURN_IF_ERROR(MakeDirs(config.out_dir));
+  ReportFiles files;
+  nlohmann::json summary;
+  std::vector<std::pair<std::string, std::string>>
+      figures;  // (file base, caption)
+
+  // 1. Task diversity per env.
+  const auto diversity = AggregateByAxis(rows, kTrainTasksAxis);
+  for (const auto& env : EnvsOf(rows)) {
+    auto series = SeriesOfEnv(diversity, env);
+    if (series.empty()) continue;
+    std::sort(series.begin(), series.end(),
+              [](const Series& a, const Series& b) {
+                return std::tie(a.split, a.algo) < std::tie(b.split, b.algo);
+              });
+    const std::string note = NoteOf(series);
+    const std::string name = "task_diversity_" + env;
+    RETURN_IF_ERROR(
+        Plot(config, name, SeriesData(series),
+             LinePlotBody(series, "number of training tasks",
+                          env + ": task diversity (" + note + ")", false),
+             &files));
+    summary["task_diversity"][env] = SeriesJson(series);
+    figures.push_back(
+        {name, env + ": normalised return vs training tasks; " + note});
+  }
+
+  // 2. ST -> MT ratio on test tasks, averaged over algorithms.
+  std::ostringstream ratio_data;
+  nlohmann::json ratios = nlohmann::json::object();
+  int bar = 0;
+  for (const auto& env : EnvsOf(rows)) {
+    double sum = 0;
+    int k = 0;
+    for (const auto& s : SeriesOfEnv(diversity, env)) {
+      if (s.split != "test" || s.points.size() < 2) continue;
+      const double st = s.points.begin()->second.mean;
+      double mt = -1e300;
+      for (const auto& [x, p] : s.points) mt = std::max(mt, p.mean);
+      if (st <= 0) continue;
+      sum += mt / st, ++k;
+    }
+    if (k == 0) continue;
+    ratios[env] = sum / k;
+    ratio_data << bar++ << " \"" << env << "\" " << sum / k << "\n";
+  }
+  if (bar > 0) {
+    RETURN_IF_ERROR(
+        Plot(config, "st_mt_ratio", ratio_data.str(),
+             "set title 'MT / ST on test tasks (max over N of the test return "
+             "/ N = 1), averaged over "
+             "algorithms (" +
+                 NoteOf(diversity) +
+                 ")'\nset ylabel 'ratio'\nset style fill solid 0.6\n"
+                 "set boxwidth 0.6\nset yrange [0:*]\nplot datafile using "
+                 "1:3:xtic(2) with boxes "
+                 "notitle, '' using 1:3:(sprintf('%.2fx', $3)) with labels "
+                 "offset 0,1 notitle\n",
+             &files));
+    summary["st_mt_ratio"] = ratios;
+    figures.push_back({"st_mt_ratio", "ST→MT ratio on held-out tasks per env"});
+  }
+
+  // 3. Dataset size, model size, quality.
+  struct AxisFigure {
+    const char* axis;
+    const char* name;
+    const char* xlabel;
+    bool logx;
+  };
+  for (const AxisFigure& f :
+       {AxisFigure{kRolloutsAxis, "dataset_size", "rollouts", false},
+        AxisFigure{kEmbedAxis, "model_size", "embedding dim", true}}) {
+    const auto series = AggregateByAxis(rows, f.axis);
+    bool varies = false;
+    for (const auto& s : series) varies |= s.points.size() > 1;
+    if (!varies) continue;
+    RETURN_IF_ERROR(Plot(
+        config, f.name, SeriesData(series),
+        LinePlotBody(series, f.xlabel,
+                     std::string(f.name) + " scaling (" + NoteOf(series) + ")",
+                     f.logx),
+        &files));
+    summary[f.name] = SeriesJson(series);
+    figures.push_back(
+        {f.name, std::string(f.name) + " scaling; " + NoteOf(series)});
+  }
+  {
+    // Quality subsets are categorical: bars per (quality, algo, split).
+    std::map<std::tuple<std::string, std::string, std::string>,
+             std::vector<const ctl::EvalRow*>>
+        groups;
+    for (const auto& row : rows) {
+      auto it = row.params.find(kQualityAxis);
+      if (it == row.params.end() || !it->second.is_string()) continue;
+      groups[{it->second.get<std::string>(), row.algo, row.split}].push_back(
+          &row);
+    }
+    std::set<std::string> qualities;
+    for (const auto& [key, members] : groups)
+      qualities.insert(std::get<0>(key));
+    if (qualities.size() > 1) {
+      std::ostringstream data;
+      nlohmann::json q = nlohmann::json::array();
+      int i = 0;
+      int n_max = 0;
+      long long episodes = 0;
+      for (const auto& [key, members] : groups) {
+        const SeedStat st = StatOverSeeds(members);
+        n_max = std::max(n_max, st.n),
+        episodes = std::max(episodes, st.episodes);
+        const std::string label =
+            std::get<0>(key) + "/" + std::get<1>(key) + "/" + std::get<2>(key);
+        data << i++ << " \"" << label << "\" " << st.mean << " " << st.stderr_
+             << "\n";
+        q.push_back({{"quality", std::get<0>(key)},
+                     {"algo", std::get<1>(key)},
+                     {"split", std::get<2>(key)},
+                     {"mean", st.mean},
+                     {"stderr", st.stderr_},
+                     {"n", st.n}});
+      }
+      RETURN_IF_ERROR(
+          Plot(config, "quality", data.str(),
+               absl::StrCat("set title 'dataset quality ablation (n <= ", n_max,
+                            " seeds, ", episodes,
+                            " episodes per task)'\nset ylabel 'normalised "
+                            "return'\nset style fill "
+                            "solid 0.6\nset boxwidth 0.6\nset xtics rotate by "
+                            "-30\nset yrange [0:*]\n"
+                            "plot datafile using 1:3:xtic(2) with boxes "
+                            "notitle, '' using 1:3:4 with "
+                            "yerrorbars pt 0 lc black notitle\n"),
+               &files));
+      summary["quality"] = q;
+      figures.push_back({"quality", "dataset quality ablation"});
+    }
+  }
+
+  // 4. Proxy coverage curves.
+  for (const auto& [env, curve] : config.coverage) {
+    if (curve.empty()) continue;
+    std::ostringstream data;
+    for (const auto& p : curve)
+      data << p.num_train_tasks << " " << p.normalized << "\n";
+    RETURN_IF_ERROR(Plot(
+        config, "coverage_" + env, data.str(),
+        "set title '" + env +
+            ": proxy coverage of the test set (normalised by "
+            "N = 1)'\nset xlabel 'number of training tasks'\nset ylabel 'PC / "
+            "PC(1)'\n"
+            "plot datafile using 1:2 with linespoints lw 2 pt 7 title 'PC'\n",
+        &files));
+    figures.push_back({"coverage_" + env, env + ": proxy coverage vs N"});
+  }
+
+  // 5. Tables, summary, index.
+  const AggregateTable table = MakeAggregateTable(rows);
+  RETURN_IF_ERROR(
+      WriteFileAtomic(config.out_dir + "/table.md", table.markdown));
+  RETURN_IF_ERROR(WriteFileAtomic(config.out_dir + "/table.tex", table.latex));
+  files.files.push_back("table.md");
+  files.files.push_back("table.tex");
+  for (const auto& algo : table.algos) {
+    for (const auto& [env, st] : table.value.at(algo)) {
+      summary["table"][algo][env] = {
+          {"mean", st.mean}, {"stderr", st.stderr_}, {"n", st.n}};
+    }
+  }
+  RETURN_IF_ERROR(
+      WriteFileAtomic(config.out_dir + "/summary.json", summary.dump(2)));
+  files.files.push_back("summary.json");
+
+  std::ostringstream html;
+  html << "<!doctype html><html><head><meta charset='utf-8'><title>"
+       << config.title
+       << "</"
+          "title><style>body{font-family:sans-serif;max-width:1250px;margin:"
+          "auto}"
+          "table{border-collapse:collapse}td,th{border:1px solid "
+          "#ccc;padding:4px 8px}"
+          "</style></head><body><h1>"
+       << config.title
+       << "</h1><h2>Aggregate (test tasks)</h2><table><tr><th>algorithm</th>";
+  for (const auto& env : table.envs) html << "<th>" << env << "</th>";
+  html << "</tr>";
+  for (const auto& algo : table.algos) {
+    html << "<tr><td>" << algo << "</td>";
+    for (const auto& env : table.envs) {
+      auto it = table.value.at(algo).find(env);
+      html << "<td>"
+           << (it == table.value.at(algo).end()
+                   ? std::string("–")
+                   : Fmt(it->second.mean) + " ± " + Fmt(it->second.stderr_) +
+                         " (n=" + std::to_string(it->second.n) + ")")
+           << "</td>";
+    }
+    html << "</tr>";
+  }
+  html << "</table>";
+  for (const auto& [name, caption] : figures) {
+    html << "<h2>" << caption << "</h2><img src='" << name
+         << ".svg' width='100%'>";
+  }
+  html << "</body></html>\n";
+  RETURN_IF_ERROR(WriteFileAtomic(config.out_dir + "/index.html", html.str()));
+  files.files.push_back("index.html");
+  return files;
+}
+
+}  // namespace mtmarl::report
