@@ -19,6 +19,8 @@ PACKAGES=(
   # Tests and benchmarks
   googletest libgtest-dev libgmock-dev libbenchmark-dev python3 python3-numpy python3-zarr
   python3-yaml
+  # Deploy tests: a live single-node Slurm (deploy/slurm/single-node.sh)
+  slurmctld slurmd slurm-client munge
 )
 
 SUDO=""
