@@ -1,0 +1,156 @@
+// smax_expert_eval: mean return and win rate of the SMAX expert (and of a
+// uniform random legal policy) over every SMAX task. Used for the numbers in
+// docs/envs-smax.md.
+//
+//   smax_expert_eval [--episodes 320] [--seed 1] [--task 10m_vs_11m]
+//                    [--no-retreat] [--no-advance] [--wall-margin 2]
+//                    [--retreat-health 9] [--no-allocate] [--pre-aim] [--head]
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "envs/common/rng.h"
+#include "envs/smax/smax_env.h"
+#include "envs/smax/smax_expert.h"
+#include "envs/smax/smax_tasks.h"
+
+namespace mtmarl::envs {
+namespace {
+
+struct Result {
+  double mean_return = 0.0;
+  double win_rate = 0.0;
+  double mean_length = 0.0;
+};
+
+// policy == nullptr: uniform random legal actions.
+Result Evaluate(const SmaxConfig& config, Policy* policy, int episodes,
+                uint64_t seed) {
+  auto made = SmaxEnv::Create(config);
+  if (!made.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(made.status().message()).c_str());
+    std::exit(2);
+  }
+  SmaxEnv& env = **made;
+  const int n = env.spec().num_agents, a = env.spec().num_actions;
+  std::vector<int32_t> actions(n);
+  std::vector<float> rewards(n);
+  std::vector<uint8_t> masks(n * a);
+  Rng rng(seed, 1'000'000);
+  Result r;
+  for (int ep = 0; ep < episodes; ++ep) {
+    env.Seed(seed, ep);
+    env.Reset();
+    if (policy) policy->Reset(env);
+    double ret = 0.0;
+    for (;;) {
+      if (policy) {
+        policy->Act(env, rng, absl::MakeSpan(actions));
+      } else {
+        env.WriteActionMasks(absl::MakeSpan(masks));
+        for (int i = 0; i < n; ++i) {
+          int legal[64], k = 0;
+          for (int j = 0; j < a; ++j) {
+            if (masks[i * a + j]) legal[k++] = j;
+          }
+          actions[i] = legal[rng.Below(k)];
+        }
+      }
+      StepResult sr;
+      env.Step(actions, absl::MakeSpan(rewards), &sr);
+      ret += sr.team_reward;
+      if (sr.terminated || sr.truncated) break;
+    }
+    r.mean_return += ret;
+    r.win_rate += env.episode_info().won ? 1.0 : 0.0;
+    r.mean_length += env.step_count();
+  }
+  r.mean_return /= episodes;
+  r.win_rate /= episodes;
+  r.mean_length /= episodes;
+  return r;
+}
+
+int Main(int argc, char** argv) {
+  int episodes = 320;
+  uint64_t seed = 1;
+  std::string only;
+  bool head = false;
+  SmaxExpertConfig ec;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    auto next = [&]() -> const char* {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "%s needs a value\n", arg.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (arg == "--episodes") {
+      episodes = std::atoi(next());
+    } else if (arg == "--seed") {
+      seed = std::strtoull(next(), nullptr, 10);
+    } else if (arg == "--task") {
+      only = next();
+    } else if (arg == "--no-retreat") {
+      ec.retreat_hurt = false;
+    } else if (arg == "--no-advance") {
+      ec.advance = false;
+    } else if (arg == "--wall-margin") {
+      ec.wall_margin = std::atof(next());
+    } else if (arg == "--retreat-health") {
+      ec.retreat_health = std::atof(next());
+    } else if (arg == "--no-allocate") {
+      ec.allocate = false;
+    } else if (arg == "--pre-aim") {
+      ec.pre_aim = true;
+    } else if (arg == "--head") {
+      head = true;
+    } else {
+      std::fprintf(
+          stderr,
+          "unknown argument '%s'\nusage: smax_expert_eval [--episodes N] "
+          "[--seed S] "
+          "[--task SCENARIO] [--no-retreat] [--no-advance] [--wall-margin X] "
+          "[--retreat-health H] [--no-allocate] [--pre-aim] [--head]\n",
+          arg.c_str());
+      return 2;
+    }
+  }
+  if (episodes < 1) {
+    std::fprintf(stderr, "--episodes must be >= 1\n");
+    return 2;
+  }
+  std::printf(
+      "| task | split | expert return | expert win rate | expert length | "
+      "random return "
+      "| random win rate |\n|---|---|---|---|---|---|---|\n");
+  bool found = false;
+  for (const Task& task : SmaxTasks()) {
+    if (!only.empty() && task.scenario != only) continue;
+    found = true;
+    SmaxConfig config = SmaxConfigFromJson(task.config).value();
+    config.head_semantics = head;
+    auto expert = MakeSmaxExpert(ec);
+    const Result e = Evaluate(config, expert.get(), episodes, seed);
+    const Result r = Evaluate(config, nullptr, episodes, seed);
+    std::printf("| %s | %s | %.3f | %.1f%% | %.1f | %.3f | %.1f%% |\n",
+                task.scenario.c_str(),
+                task.split == Split::kTrain ? "train" : "test", e.mean_return,
+                100.0 * e.win_rate, e.mean_length, r.mean_return,
+                100.0 * r.win_rate);
+    std::fflush(stdout);
+  }
+  if (!found) {
+    std::fprintf(stderr, "no SMAX task named '%s'\n", only.c_str());
+    return 2;
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mtmarl::envs
+
+int main(int argc, char** argv) { return mtmarl::envs::Main(argc, argv); }
