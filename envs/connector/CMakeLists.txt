@@ -1,0 +1,17 @@
+# envs/connector/: Jumanji Connector (spec envs.md §3), its §5.3 expert and the
+# 21 paper tasks. See docs/envs-connector.md.
+set(_connector_deps mtmarl_envs_core mtmarl_common absl::status absl::statusor absl::strings
+    absl::span nlohmann_json::nlohmann_json)
+
+mtmarl_cc_library(NAME mtmarl_envs_connector
+  SRCS connector_env.cc connector_expert.cc connector_tasks.cc
+  HDRS connector_env.h connector_expert.h connector_tasks.h
+  DEPS ${_connector_deps})
+
+mtmarl_cc_test(NAME connector_env_test SRCS connector_env_test.cc DEPS mtmarl_envs_connector)
+if(TARGET connector_env_test)
+  # The test replaces global operator new/delete (malloc/free) to count allocations.
+  target_compile_options(connector_env_test PRIVATE -Wno-mismatched-new-delete)
+endif()
+mtmarl_cc_test(NAME connector_expert_test SRCS connector_expert_test.cc DEPS mtmarl_envs_connector)
+mtmarl_cc_test(NAME connector_tasks_test SRCS connector_tasks_test.cc DEPS mtmarl_envs_connector)
