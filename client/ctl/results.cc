@@ -124,7 +124,7 @@ absl::Status ParsePivot(const std::string& spec, std::vector<std::string>* rows,
 
 std::optional<nlohmann::json> RowField(const EvalRow& row,
                                        const std::string& field) {
-  if (field == "algo") return nlohmann::json(row.algo);
+  if (field == "algo" || field == "algorithm") return nlohmann::json(row.algo);
   if (field == "seed") return nlohmann::json(row.seed);
   if (field == "task") return nlohmann::json(row.task);
   if (field == "split") return nlohmann::json(row.split);

@@ -70,7 +70,8 @@ struct ResultsOptions {
 absl::Status ParsePivot(const std::string& spec, std::vector<std::string>* rows,
                         std::vector<std::string>* cols);
 
-// The field a record exposes to --where / --group-by: "algo", "seed", "task",
+// The field a record exposes to --where / --group-by: "algo" (alias
+// "algorithm", the sweep axis name), "seed", "task",
 // "split", "env", "sweep", "job", "train_job", "checkpoint", "episodes",
 // "normalized", "return", and each param by name (also as "param.<name>").
 std::optional<nlohmann::json> RowField(const EvalRow& row,
