@@ -67,30 +67,20 @@ class SmaxExpert : public Policy {
     // An ally fires during this step iff its cooldown reaches 0 within it.
     const float fire_window = dt * static_cast<float>(ticks - 1);
     for (int e = 0; e < n + m; ++e) planned_[e] = 0.f;
+    PredictEnemyFire(*s, fire_window);
     for (int a = 0; a < n; ++a) {
       if (!s->alive(a)) continue;
       const float range = s->attack_range(a);
       const bool ready = s->cooldown(a) <= fire_window;
-      // Refinement: a hurt ally that an enemy in range is aiming at, and that
-      // cannot fire during this step anyway, steps back out of its reach.
-      if (config_.retreat_hurt && s->health(a) <= config_.retreat_health &&
-          !ready) {
-        int threat = -1;
-        for (int e = 0; e < m; ++e) {
-          const int u = n + e;
-          if (s->alive(u) && s->enemy_sticky_target(e) == a &&
-              Dist(*s, a, u) < s->attack_range(u) + step_len) {
-            threat = u;
-            break;
-          }
-        }
-        if (threat >= 0) {
-          const int dir = BestDirection(*s, a, s->x(a) - s->x(threat),
-                                        s->y(a) - s->y(threat), step_len);
-          if (dir >= 0) {
-            actions[a] = dir;
-            continue;
-          }
+      // Refinement: an ally that a nearby enemy is aiming at steps back out
+      // of its reach when (a) it is hurt and cannot fire during this step
+      // anyway, or (b) the enemies about to fire at it would kill it and it
+      // can leave their range before they fire.
+      if (config_.retreat_hurt) {
+        const int dir = RetreatDirection(*s, a, ready, step_len, fire_window);
+        if (dir >= 0) {
+          actions[a] = dir;
+          continue;
         }
       }
       // Focus fire without overkill: a ready ally shoots the team target
@@ -122,25 +112,6 @@ class SmaxExpert : public Policy {
         actions[a] = kSmaxNumMoveActions + (choice - n);
         continue;
       }
-      // Pre-aim: an enemy that is walking (not shooting) and will likely
-      // enter range during this step gets shot the moment it does, before
-      // it can answer (its action this step is a move).
-      if (config_.pre_aim) {
-        int best = -1;
-        float best_d = range + step_len;
-        for (int e = n; e < n + m; ++e) {
-          if (!s->alive(e) || s->prev_attack(e) != 0) continue;
-          const float d = Dist(*s, a, e);
-          if (d < best_d) {
-            best_d = d;
-            best = e;
-          }
-        }
-        if (best >= 0) {
-          actions[a] = kSmaxNumMoveActions + (best - n);
-          continue;
-        }
-      }
       if (!config_.advance) continue;
       const int dir = BestDirection(*s, a, s->x(target) - s->x(a),
                                     s->y(target) - s->y(a), step_len);
@@ -149,6 +120,74 @@ class SmaxExpert : public Policy {
   }
 
  private:
+  // The heuristic enemies' targets for this step (sticky target if still
+  // shootable, else the closest shootable ally) and whether they can fire.
+  void PredictEnemyFire(const SmaxEnv& s, float fire_window) {
+    const int n = s.num_allies(), m = s.num_enemies();
+    for (int a = 0; a < n; ++a) incoming_[a] = 0.f;
+    for (int e = 0; e < m; ++e) {
+      const int u = n + e;
+      enemy_target_[e] = -1;
+      if (!s.alive(u)) continue;
+      const float reach = std::min(s.attack_range(u), s.sight_range(u));
+      const int sticky = s.enemy_sticky_target(e);
+      if (sticky >= 0 && s.alive(sticky) && Dist(s, u, sticky) < reach) {
+        enemy_target_[e] = sticky;
+      } else {
+        float best = reach;
+        for (int a = n - 1; a >= 0; --a) {  // the enemy's observation order
+          if (!s.alive(a)) continue;
+          const float d = Dist(s, u, a);
+          if (d < best) {
+            best = d;
+            enemy_target_[e] = a;
+          }
+        }
+      }
+      if (enemy_target_[e] >= 0 && s.cooldown(u) <= fire_window) {
+        incoming_[enemy_target_[e]] +=
+            s.config().unit_types[s.unit_type(u)].attack;
+      }
+    }
+  }
+
+  int RetreatDirection(const SmaxEnv& s, int a, bool ready, float step_len,
+                       float fire_window) const {
+    const int n = s.num_allies(), m = s.num_enemies();
+    const bool doomed = s.health(a) <= incoming_[a];
+    const bool hurt = s.health(a) <= config_.retreat_health && !ready;
+    if (!doomed && !hurt) return -1;
+    float ax = 0.f, ay = 0.f;
+    int threats = 0;
+    for (int e = 0; e < m; ++e) {
+      if (enemy_target_[e] != a) continue;
+      const int u = n + e;
+      ax += s.x(a) - s.x(u);
+      ay += s.y(a) - s.y(u);
+      ++threats;
+    }
+    if (threats == 0) return -1;
+    const int dir = BestDirection(s, a, ax, ay, step_len);
+    if (dir < 0) return -1;
+    if (doomed && !hurt) {
+      // Worth it only if every shooter loses range before its first shot.
+      const SmaxConfig& c = s.config();
+      const float tick_move =
+          c.unit_types[s.unit_type(a)].speed * c.time_per_step;
+      for (int e = 0; e < m; ++e) {
+        if (enemy_target_[e] != a) continue;
+        const int u = n + e;
+        if (s.cooldown(u) > fire_window) continue;
+        const float k =
+            std::max(0.f, std::ceil(s.cooldown(u) / c.time_per_step));
+        const float nx = s.x(a) + kDirX[dir] * tick_move * k;
+        const float ny = s.y(a) + kDirY[dir] * tick_move * k;
+        if (std::hypot(nx - s.x(u), ny - s.y(u)) < s.attack_range(u)) return -1;
+      }
+    }
+    return dir;
+  }
+
   // The cardinal direction with the largest dot product with (vx, vy) whose
   // end point stays wall_margin away from the border; -1 if none of the
   // directions with a positive dot product is safe.
@@ -172,7 +211,10 @@ class SmaxExpert : public Policy {
   }
 
   SmaxExpertConfig config_;
-  float planned_[128] = {};  // damage planned per unit this step
+  float planned_[128] = {};
+  float incoming_[64] = {};    // predicted damage per ally this step
+  int enemy_target_[64] = {};  // predicted target per enemy, or -1  // damage
+                               // planned per unit this step
 };
 
 }  // namespace

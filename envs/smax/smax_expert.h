@@ -7,11 +7,18 @@
 //      allies' centroid).
 //   3. Per ally: attack the team target if it is in range; else attack the
 //      weakest enemy in range; else move in the cardinal direction that
-//      closes on the team target.
-//   4. Refinements: an ally with health <= retreat_health that a nearby
-//      enemy is aiming at (the heuristic's sticky target) steps away from it
-//      when its own weapon cannot fire during this step anyway; no move ends
-//      within wall_margin of the border (walls kill).
+//      closes on the team target. With `allocate`, allies whose weapon fires
+//      during this step (cooldown <= 7 ticks) are split so that the shots
+//      planned on an enemy do not exceed its health (no overkill, no idle
+//      shooter once the target dies mid-step).
+//   4. Refinements (`retreat_hurt`): the expert predicts each heuristic
+//      enemy's target this step (sticky target if still shootable, else the
+//      closest shootable ally) and whether it can fire; an ally that is
+//      aimed at steps directly away (cardinal) when (a) its health is
+//      <= retreat_health and its own weapon cannot fire this step anyway, or
+//      (b) the shots aimed at it would kill it and it can leave every
+//      shooter's range before that shooter fires. No move ends within
+//      wall_margin of the border (walls kill).
 // Deterministic (uses no randomness); every action is legal under the mask.
 // Stateless across steps, so Reset() is a no-op. Not thread-safe (one per
 // env instance, as every Policy).
@@ -25,12 +32,11 @@
 namespace mtmarl::envs {
 
 struct SmaxExpertConfig {
-  bool retreat_hurt = true;    // refinement: hurt, targeted allies step back
-  float retreat_health = 9.f;  // "hurt" = health <= this (one marine shot)
-  float wall_margin = 2.f;     // never move to within this of the border
+  bool retreat_hurt = true;     // refinement: hurt, targeted allies step back
+  float retreat_health = 27.f;  // "hurt" = health <= this (3 marine shots)
+  float wall_margin = 2.f;      // never move to within this of the border
   bool advance = true;   // false: never move toward the target, only hold/shoot
   bool allocate = true;  // split ready shooters so that no shot is overkill
-  bool pre_aim = false;  // aim at walking enemies about to enter range
 };
 
 // Acts STOP for every agent when the env is not a SmaxEnv.

@@ -4,7 +4,8 @@
 //
 //   smax_expert_eval [--episodes 320] [--seed 1] [--task 10m_vs_11m]
 //                    [--no-retreat] [--no-advance] [--wall-margin 2]
-//                    [--retreat-health 9] [--no-allocate] [--pre-aim] [--head]
+//                    [--retreat-health 27] [--no-allocate] [--head]
+//                    [--render]
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -27,7 +28,7 @@ struct Result {
 
 // policy == nullptr: uniform random legal actions.
 Result Evaluate(const SmaxConfig& config, Policy* policy, int episodes,
-                uint64_t seed) {
+                uint64_t seed, bool render = false) {
   auto made = SmaxEnv::Create(config);
   if (!made.ok()) {
     std::fprintf(stderr, "%s\n", std::string(made.status().message()).c_str());
@@ -58,6 +59,7 @@ Result Evaluate(const SmaxConfig& config, Policy* policy, int episodes,
           actions[i] = legal[rng.Below(k)];
         }
       }
+      if (render && ep == 0) std::printf("%s\n", env.Render().c_str());
       StepResult sr;
       env.Step(actions, absl::MakeSpan(rewards), &sr);
       ret += sr.team_reward;
@@ -78,6 +80,7 @@ int Main(int argc, char** argv) {
   uint64_t seed = 1;
   std::string only;
   bool head = false;
+  bool render = false;
   SmaxExpertConfig ec;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -104,8 +107,8 @@ int Main(int argc, char** argv) {
       ec.retreat_health = std::atof(next());
     } else if (arg == "--no-allocate") {
       ec.allocate = false;
-    } else if (arg == "--pre-aim") {
-      ec.pre_aim = true;
+    } else if (arg == "--render") {
+      render = true;
     } else if (arg == "--head") {
       head = true;
     } else {
@@ -114,7 +117,7 @@ int Main(int argc, char** argv) {
           "unknown argument '%s'\nusage: smax_expert_eval [--episodes N] "
           "[--seed S] "
           "[--task SCENARIO] [--no-retreat] [--no-advance] [--wall-margin X] "
-          "[--retreat-health H] [--no-allocate] [--pre-aim] [--head]\n",
+          "[--retreat-health H] [--no-allocate] [--head] [--render]\n",
           arg.c_str());
       return 2;
     }
@@ -134,7 +137,7 @@ int Main(int argc, char** argv) {
     SmaxConfig config = SmaxConfigFromJson(task.config).value();
     config.head_semantics = head;
     auto expert = MakeSmaxExpert(ec);
-    const Result e = Evaluate(config, expert.get(), episodes, seed);
+    const Result e = Evaluate(config, expert.get(), episodes, seed, render);
     const Result r = Evaluate(config, nullptr, episodes, seed);
     std::printf("| %s | %s | %.3f | %.1f%% | %.1f | %.3f | %.1f%% |\n",
                 task.scenario.c_str(),

@@ -149,6 +149,13 @@ TEST(SmaxExpert, WinsMostSymmetricBattles) {
   }
 }
 
+TEST(SmaxExpert, WinsSomeOutnumberedBattles) {
+  auto expert = Find("10m_vs_11m").make_expert();
+  const Score e = Play(Find("10m_vs_11m"), expert.get(), 40);
+  EXPECT_GE(e.win_rate, 0.1);
+  EXPECT_GE(e.mean_return, 0.9);
+}
+
 TEST(SmaxExpert, Deterministic) {
   const Task& t = Find("7m_vs_8m");
   auto a = t.make_expert(), b = t.make_expert();
