@@ -1,0 +1,24 @@
+# mtmarl_sweep: sweep-file parser/expander (used by mtcoord, mtctl, mtworker).
+find_package(yaml-cpp REQUIRED)
+find_package(OpenSSL REQUIRED)
+
+mtmarl_cc_library(NAME mtmarl_digest
+  SRCS digest.cc
+  HDRS digest.h
+  DEPS absl::strings OpenSSL::Crypto)
+
+if(TARGET mtmarl_envs)
+  set(MTMARL_SWEEP_CATALOG registry_catalog.cc)
+  set(MTMARL_SWEEP_CATALOG_DEPS mtmarl_envs)
+else()
+  set(MTMARL_SWEEP_CATALOG no_registry_catalog.cc)
+  set(MTMARL_SWEEP_CATALOG_DEPS)
+endif()
+
+mtmarl_cc_library(NAME mtmarl_sweep
+  SRCS sweep.cc task_catalog.cc ${MTMARL_SWEEP_CATALOG}
+  HDRS sweep.h task_catalog.h
+  DEPS mtmarl_common mtmarl_digest yaml-cpp nlohmann_json::nlohmann_json absl::status
+       absl::statusor absl::strings ${MTMARL_SWEEP_CATALOG_DEPS})
+
+mtmarl_cc_test(NAME sweep_test SRCS sweep_test.cc DEPS mtmarl_sweep LABELS unit)

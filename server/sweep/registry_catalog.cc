@@ -1,0 +1,18 @@
+// RegistryTaskCatalog() over envs/registry (compiled when mtmarl_envs exists).
+#include "envs/registry/registry.h"
+#include "server/sweep/task_catalog.h"
+
+namespace mtmarl::sweep {
+
+absl::StatusOr<const TaskCatalog*> RegistryTaskCatalog() {
+  static const TaskCatalog* catalog = [] {
+    std::vector<CatalogTask> tasks;
+    for (const auto& task : envs::AllTasks()) {
+      tasks.push_back({task.name, envs::SplitName(task.split)});
+    }
+    return new StaticTaskCatalog(std::move(tasks));
+  }();
+  return catalog;
+}
+
+}  // namespace mtmarl::sweep

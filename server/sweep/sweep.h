@@ -1,0 +1,92 @@
+// File: server/sweep/sweep.h
+//
+// The sweep-file parser and expander (library mtmarl_sweep), shared by
+// mtcoord (Submit), `mtctl submit --dry-run` and workers. A sweep file
+// (YAML, docs/sweep-file.md) is validated as a whole — every problem is listed
+// as `file:line:col: message` — and expanded into cells (one training
+// configuration each) and jobs: collect jobs (one per task x dataset variant,
+// deduplicated by content hash), one train job per cell (depending on its
+// collect jobs) and eval jobs (depending on their train job).
+//
+// Identity is content-addressed: cell id = hash(canonical training params),
+// job ids = hash(payload), so expanding the same file twice gives the same ids
+// and re-submitting never duplicates work.
+//
+// Pure functions; thread-safe. No I/O besides reading the given text.
+#ifndef MTMARL_SERVER_SWEEP_SWEEP_H_
+#define MTMARL_SERVER_SWEEP_SWEEP_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "nlohmann/json.hpp"
+#include "server/sweep/task_catalog.h"
+
+namespace mtmarl::sweep {
+
+// Job kinds as strings in payloads and the index: "collect", "train", "eval".
+enum class JobKind { kCollect = 1, kTrain = 2, kEval = 3 };
+const char* JobKindName(JobKind kind);
+
+// One problem in a sweep file (1-based line/column; 0 = unknown).
+struct SweepProblem {
+  int line = 0;
+  int column = 0;
+  std::string message;
+};
+
+struct ExpandedJob {
+  std::string id;  // "c-<16 hex>", "t-<cell id>", "e-<16 hex>"
+  JobKind kind = JobKind::kCollect;
+  std::string queue;  // "gpu" | "cpu"
+  std::vector<std::string> depends_on;
+  std::string cell_id;  // empty for collect
+  nlohmann::json
+      axes;  // axis -> value of the cell (eval: + eval axes); {} for collect
+  nlohmann::json payload;  // what the worker receives (docs/coordinator.md)
+  int priority = 0;
+  int max_error_retries = 3;
+  int max_lost_retries = 5;
+};
+
+struct ExpandedCell {
+  std::string id;         // 16 hex
+  nlohmann::json axes;    // axis -> value
+  nlohmann::json params;  // canonical training parameters
+  std::string train_job_id;
+  std::vector<std::string> eval_job_ids;
+};
+
+struct ExpandedSweep {
+  std::string name;
+  std::string id;  // "sw-<12 hex of sha256(name)>"
+  std::string env;
+  std::string spec_hash;          // sha256 over the sorted job ids
+  std::vector<std::string> axes;  // axis names in expansion order
+  std::vector<ExpandedCell> cells;
+  // Topological order: collect jobs, then train, then eval.
+  std::vector<ExpandedJob> jobs;
+  int num_collect = 0, num_train = 0, num_eval = 0;
+};
+
+struct ExpandOptions {
+  // Reject sweeps that expand to more jobs than this.
+  int64_t max_jobs = 500000;
+};
+
+// Parses and validates `yaml_text`; on any problem returns INVALID_ARGUMENT
+// whose message lists every problem, one per line, "file:line:col: message",
+// and fills `problems` when given. `file_name` is used in the messages.
+absl::StatusOr<ExpandedSweep> ParseAndExpandSweep(
+    const std::string& yaml_text, const std::string& file_name,
+    const TaskCatalog& catalog, const ExpandOptions& options = {},
+    std::vector<SweepProblem>* problems = nullptr);
+
+// The sweep id for a sweep name.
+std::string SweepIdForName(const std::string& name);
+
+}  // namespace mtmarl::sweep
+
+#endif  // MTMARL_SERVER_SWEEP_SWEEP_H_
