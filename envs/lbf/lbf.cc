@@ -1,0 +1,687 @@
+#include "envs/lbf/lbf.h"
+
+#include <algorithm>
+#include <cstdlib>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "envs/common/status_macros.h"
+#include "envs/core/canvas.h"
+#include "envs/core/json_util.h"
+
+namespace mtmarl::envs::lbf {
+namespace {
+
+using nlohmann::json;
+
+constexpr int kDr[kLbfNumActions] = {0, -1, 1, 0, 0, 0};
+constexpr int kDc[kLbfNumActions] = {0, 0, 0, -1, 1, 0};
+constexpr int kMaxSide = 1024;
+constexpr int kMaxEntities = 4096;
+constexpr int kMaxLevel = 1 << 20;
+
+absl::Status ConfigError(const std::string& msg) {
+  return absl::InvalidArgumentError(absl::StrCat("LBF config: ", msg));
+}
+
+}  // namespace
+
+absl::Status ValidateLbfConfig(const LbfConfig& c) {
+  if (c.grid_size < 1 || c.grid_size > kMaxSide) {
+    return ConfigError(absl::StrCat("grid_size must be in [1, ", kMaxSide,
+                                    "], got ", c.grid_size));
+  }
+  if (c.num_agents < 1 || c.num_agents > kMaxEntities) {
+    return ConfigError(
+        absl::StrCat("num_agents must be >= 1, got ", c.num_agents));
+  }
+  if (c.num_food < 1 || c.num_food > kMaxEntities) {
+    return ConfigError(absl::StrCat("num_food must be >= 1, got ", c.num_food));
+  }
+  if (c.fov < 1 || c.fov > c.grid_size) {
+    return ConfigError(absl::StrCat(
+        "fov must be in [1, grid_size=", c.grid_size, "], got ", c.fov));
+  }
+  if (c.max_agent_level < 1 || c.max_agent_level > kMaxLevel) {
+    return ConfigError(
+        absl::StrCat("max_agent_level must be >= 1, got ", c.max_agent_level));
+  }
+  if (c.time_limit < 1) {
+    return ConfigError(
+        absl::StrCat("time_limit must be >= 1, got ", c.time_limit));
+  }
+  if (static_cast<int64_t>(c.grid_size) * c.grid_size <
+      c.num_agents + c.num_food) {
+    return ConfigError(absl::StrCat("grid ", c.grid_size, "x", c.grid_size,
+                                    " cannot hold ", c.num_agents,
+                                    " agents and ", c.num_food, " foods"));
+  }
+  if (!(c.penalty >= 0.0)) return ConfigError("penalty must be >= 0");
+  return absl::OkStatus();
+}
+
+absl::Status CheckLbfGenerator(const LbfConfig& c) {
+  RETURN_IF_ERROR(ValidateLbfConfig(c));
+  if (c.grid_size < 5)
+    return ConfigError(
+        absl::StrCat("grid_size must be >= 5, got ", c.grid_size));
+  if (c.max_agent_level < 2) {
+    return ConfigError(
+        absl::StrCat("max_agent_level must be >= 2, got ", c.max_agent_level));
+  }
+  const int64_t interior =
+      static_cast<int64_t>(c.grid_size - 2) * (c.grid_size - 2);
+  if (!(interior - c.num_agents > 5 * static_cast<int64_t>(c.num_food))) {
+    return ConfigError(
+        absl::StrCat("(grid_size-2)^2 - num_agents must exceed 5*num_food (",
+                     interior - c.num_agents, " <= ", 5 * c.num_food, ")"));
+  }
+  return absl::OkStatus();
+}
+
+json LbfConfigToJson(const LbfConfig& c) {
+  return json{{"grid_size", c.grid_size},
+              {"num_agents", c.num_agents},
+              {"num_food", c.num_food},
+              {"fov", c.fov},
+              {"max_agent_level", c.max_agent_level},
+              {"force_coop", c.force_coop},
+              {"time_limit", c.time_limit},
+              {"normalize_reward", c.normalize_reward},
+              {"penalty", c.penalty}};
+}
+
+absl::StatusOr<LbfConfig> LbfConfigFromJson(const json& j,
+                                            const std::string& where) {
+  namespace ju = json_util;
+  LbfConfig c;
+  RETURN_IF_ERROR(ju::CheckKeys(
+      j, where,
+      {"grid_size", "num_agents", "num_food", "fov", "max_agent_level",
+       "force_coop", "time_limit", "normalize_reward", "penalty"}));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "grid_size", 1, kMaxSide, &c.grid_size));
+  RETURN_IF_ERROR(
+      ju::OptInt(j, where, "num_agents", 1, kMaxEntities, &c.num_agents));
+  RETURN_IF_ERROR(
+      ju::OptInt(j, where, "num_food", 1, kMaxEntities, &c.num_food));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "fov", 1, c.grid_size, &c.fov));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "max_agent_level", 1, kMaxLevel,
+                             &c.max_agent_level));
+  RETURN_IF_ERROR(ju::OptBool(j, where, "force_coop", &c.force_coop));
+  RETURN_IF_ERROR(
+      ju::OptInt(j, where, "time_limit", 1, 1 << 30, &c.time_limit));
+  RETURN_IF_ERROR(
+      ju::OptBool(j, where, "normalize_reward", &c.normalize_reward));
+  RETURN_IF_ERROR(ju::OptDouble(j, where, "penalty", 0.0, 1e9, &c.penalty));
+  RETURN_IF_ERROR(ValidateLbfConfig(c));
+  return c;
+}
+
+std::vector<ObsBlock> LbfEnv::Blocks(const LbfConfig& c) {
+  const std::vector<float> pad = {-1.f, -1.f, 0.f};
+  return {ObsBlock{"food", c.num_food, 3, pad}, ObsBlock{"self", 1, 3, pad},
+          ObsBlock{"agents", c.num_agents - 1, 3, pad}};
+}
+
+EnvSpec LbfEnv::MakeSpec(const LbfConfig& c) {
+  EnvSpec spec;
+  spec.family = "lbf";
+  spec.num_agents = c.num_agents;
+  spec.obs_dim = 3 * (c.num_food + c.num_agents);
+  spec.num_actions = kLbfNumActions;
+  spec.time_limit = c.time_limit;
+  spec.blocks = Blocks(c);
+  return spec;
+}
+
+absl::StatusOr<std::unique_ptr<LbfEnv>> LbfEnv::Create(const LbfConfig& config,
+                                                       uint64_t seed,
+                                                       uint64_t instance) {
+  RETURN_IF_ERROR(CheckLbfGenerator(config));
+  auto env = std::make_unique<LbfEnv>();
+  env->config_ = config;
+  env->Resize();
+  env->Seed(seed, instance);
+  env->Reset();
+  return env;
+}
+
+absl::StatusOr<std::unique_ptr<LbfEnv>> LbfEnv::CreateFromScenario(
+    const json& scenario) {
+  auto env = std::make_unique<LbfEnv>();
+  RETURN_IF_ERROR(env->FromJson(scenario));
+  return env;
+}
+
+void LbfEnv::Resize() {
+  spec_ = MakeSpec(config_);
+  const int p = config_.num_agents, f = config_.num_food,
+            g2 = config_.grid_size * config_.grid_size;
+  agents_.assign(p, LbfAgent());
+  foods_.assign(f, LbfFood());
+  occ_.assign(g2, 0);
+  target_.assign(p, 0);
+  clash_.assign(p, 0);
+  cells_.assign(g2, 0);
+  avail_.assign(g2, 0);
+  levels_.assign(p, 0);
+  reward_acc_.assign(p, 0.0);
+}
+
+void LbfEnv::RebuildCaches() {
+  const int g = config_.grid_size;
+  std::fill(occ_.begin(), occ_.end(), uint8_t{0});
+  total_food_level_ = 0;
+  bool all_eaten = true;
+  for (const LbfFood& f : foods_) {
+    total_food_level_ += f.level;
+    if (!f.eaten) {
+      occ_[f.row * g + f.col] = 2;
+      all_eaten = false;
+    }
+  }
+  for (const LbfAgent& a : agents_) occ_[a.row * g + a.col] = 1;
+  terminated_ = all_eaten;
+  truncated_ = !terminated_ && step_count_ >= config_.time_limit;
+  done_ = terminated_ || truncated_;
+}
+
+void LbfEnv::Reset() {
+  const int g = config_.grid_size, p = config_.num_agents,
+            nf = config_.num_food;
+  const int g2 = g * g;
+  // 1. Food cells: interior mask, remove the chosen cell and its 4-neighbours.
+  std::fill(avail_.begin(), avail_.end(), uint8_t{0});
+  for (int r = 1; r < g - 1; ++r) {
+    for (int c = 1; c < g - 1; ++c) avail_[r * g + c] = 1;
+  }
+  std::fill(occ_.begin(), occ_.end(), uint8_t{0});
+  for (int k = 0; k < nf; ++k) {
+    int n = 0;
+    for (int i = 0; i < g2; ++i) {
+      if (avail_[i]) cells_[n++] = i;
+    }
+    if (n == 0) {
+      // Only for hand-placed configs outside the generator's checks: fall
+      // back to any interior food-free cell, then to any food-free cell.
+      for (int pass = 0; pass < 2 && n == 0; ++pass) {
+        for (int i = 0; i < g2; ++i) {
+          const int r = i / g, c = i % g;
+          const bool interior = r > 0 && c > 0 && r < g - 1 && c < g - 1;
+          if (occ_[i] == 0 && (pass == 1 || interior)) cells_[n++] = i;
+        }
+      }
+    }
+    const int cell = cells_[rng_.Below(n)];
+    foods_[k].row = cell / g;
+    foods_[k].col = cell % g;
+    foods_[k].eaten = false;
+    occ_[cell] = 2;
+    avail_[cell] = 0;
+    if (cell - 1 >= 0) avail_[cell - 1] = 0;
+    if (cell + 1 < g2) avail_[cell + 1] = 0;
+    if (cell - g >= 0) avail_[cell - g] = 0;
+    if (cell + g < g2) avail_[cell + g] = 0;
+  }
+  // 2. Agent cells: P distinct food-free cells (border allowed).
+  int n = 0;
+  for (int i = 0; i < g2; ++i) {
+    if (occ_[i] == 0) cells_[n++] = i;
+  }
+  for (int i = 0; i < p; ++i) {
+    const int j = i + static_cast<int>(rng_.Below(n - i));
+    std::swap(cells_[i], cells_[j]);
+    agents_[i].row = cells_[i] / g;
+    agents_[i].col = cells_[i] % g;
+    agents_[i].loading = false;
+  }
+  // 3. Agent levels.
+  for (int i = 0; i < p; ++i) {
+    agents_[i].level =
+        static_cast<int>(rng_.UniformInt(1, config_.max_agent_level));
+    levels_[i] = agents_[i].level;
+  }
+  // 4. Food level bound: sum of the min(3, P) smallest agent levels.
+  const int k = std::min(3, p);
+  std::partial_sort(levels_.begin(), levels_.begin() + k, levels_.end());
+  int bound = 0;
+  for (int i = 0; i < k; ++i) bound += levels_[i];
+  // 5. Food levels.
+  for (int f = 0; f < nf; ++f) {
+    foods_[f].level = config_.force_coop
+                          ? bound
+                          : static_cast<int>(rng_.UniformInt(1, bound));
+  }
+  step_count_ = 0;
+  RebuildCaches();
+}
+
+void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
+                  StepResult* result) {
+  const int g = config_.grid_size, p = config_.num_agents;
+  if (done_) {
+    std::fill(rewards.begin(), rewards.begin() + p, 0.f);
+    result->team_reward = 0.f;
+    result->terminated = terminated_;
+    result->truncated = truncated_;
+    return;
+  }
+  // 1. Proposed moves from start-of-step positions.
+  for (int i = 0; i < p; ++i) {
+    const LbfAgent& a = agents_[i];
+    const int act = actions[i];
+    const int cur = a.row * g + a.col;
+    target_[i] = cur;
+    if (act >= kUp && act <= kRight) {
+      const int r = a.row + kDr[act], c = a.col + kDc[act];
+      if (r >= 0 && c >= 0 && r < g && c < g && occ_[r * g + c] == 0)
+        target_[i] = r * g + c;
+    }
+  }
+  // 2. Collisions: every agent sharing a target with another keeps its cell.
+  // Only movers can clash (a mover never targets an occupied cell).
+  for (int i = 0; i < p; ++i) {
+    const LbfAgent& a = agents_[i];
+    const int cur = a.row * g + a.col;
+    if (target_[i] == cur) continue;
+    bool clash = false;
+    for (int j = 0; j < p && !clash; ++j)
+      clash = j != i && target_[j] == target_[i];
+    clash_[i] = clash;
+  }
+  for (int i = 0; i < p; ++i) {
+    LbfAgent& a = agents_[i];
+    const int cur = a.row * g + a.col;
+    if (target_[i] != cur && !clash_[i]) {
+      occ_[cur] = 0;
+      a.row = target_[i] / g;
+      a.col = target_[i] % g;
+    }
+  }
+  for (int i = 0; i < p; ++i) {
+    LbfAgent& a = agents_[i];
+    occ_[a.row * g + a.col] = 1;
+    // 3. Loading flag, rewritten every step.
+    a.loading = actions[i] == kLoad;
+    reward_acc_[i] = 0.0;
+  }
+  // 4-5. Eating and rewards.
+  bool all_eaten = true;
+  for (LbfFood& f : foods_) {
+    if (f.eaten) continue;
+    int s = 0;
+    for (const LbfAgent& a : agents_) {
+      if (a.loading && std::abs(a.row - f.row) + std::abs(a.col - f.col) == 1)
+        s += a.level;
+    }
+    const bool eaten_now = s >= f.level;
+    const bool failed = s > 0 && s < f.level;
+    if (eaten_now) {
+      f.eaten = true;
+      occ_[f.row * g + f.col] = 0;
+      for (int i = 0; i < p; ++i) {
+        const LbfAgent& a = agents_[i];
+        if (a.loading &&
+            std::abs(a.row - f.row) + std::abs(a.col - f.col) == 1) {
+          double v = static_cast<double>(a.level) * f.level;
+          if (config_.normalize_reward) v /= s;
+          reward_acc_[i] += v;
+        }
+      }
+    } else {
+      all_eaten = false;
+      if (failed && config_.penalty > 0.0) {
+        const double v =
+            config_.normalize_reward ? config_.penalty / s : config_.penalty;
+        for (int i = 0; i < p; ++i) reward_acc_[i] -= v;
+      }
+    }
+  }
+  float team = 0.f;
+  const double scale = (config_.normalize_reward && total_food_level_ > 0)
+                           ? 1.0 / total_food_level_
+                           : 1.0;
+  for (int i = 0; i < p; ++i) {
+    rewards[i] = static_cast<float>(reward_acc_[i] * scale);
+    team += rewards[i];
+  }
+  // 6-7. Counters and end flags.
+  ++step_count_;
+  terminated_ = all_eaten;
+  truncated_ = !terminated_ && step_count_ >= config_.time_limit;
+  done_ = terminated_ || truncated_;
+  result->team_reward = team;
+  result->terminated = terminated_;
+  result->truncated = truncated_;
+}
+
+void LbfEnv::WriteObservations(absl::Span<float> out) const {
+  const int p = config_.num_agents, fov = config_.fov;
+  float* o = out.data();
+  for (int i = 0; i < p; ++i) {
+    const LbfAgent& me = agents_[i];
+    const int r0 = std::max(me.row - fov, 0), c0 = std::max(me.col - fov, 0);
+    for (const LbfFood& f : foods_) {
+      if (!f.eaten && std::abs(f.row - me.row) <= fov &&
+          std::abs(f.col - me.col) <= fov) {
+        o[0] = static_cast<float>(f.row - r0);
+        o[1] = static_cast<float>(f.col - c0);
+        o[2] = static_cast<float>(f.level);
+      } else {
+        o[0] = -1.f, o[1] = -1.f, o[2] = 0.f;
+      }
+      o += 3;
+    }
+    o[0] = static_cast<float>(me.row - r0);
+    o[1] = static_cast<float>(me.col - c0);
+    o[2] = static_cast<float>(me.level);
+    o += 3;
+    for (int j = 0; j < p; ++j) {
+      if (j == i) continue;
+      const LbfAgent& a = agents_[j];
+      if (std::abs(a.row - me.row) <= fov && std::abs(a.col - me.col) <= fov) {
+        o[0] = static_cast<float>(a.row - r0);
+        o[1] = static_cast<float>(a.col - c0);
+        o[2] = static_cast<float>(a.level);
+      } else {
+        o[0] = -1.f, o[1] = -1.f, o[2] = 0.f;
+      }
+      o += 3;
+    }
+  }
+}
+
+void LbfEnv::WriteActionMasks(absl::Span<uint8_t> out) const {
+  const int g = config_.grid_size;
+  uint8_t* m = out.data();
+  for (const LbfAgent& a : agents_) {
+    const int cur = a.row * g + a.col;
+    m[kNoop] = 1;
+    m[kUp] = a.row > 0 && occ_[cur - g] == 0;
+    m[kDown] = a.row < g - 1 && occ_[cur + g] == 0;
+    m[kLeft] = a.col > 0 && occ_[cur - 1] == 0;
+    m[kRight] = a.col < g - 1 && occ_[cur + 1] == 0;
+    m[kLoad] = (a.row > 0 && occ_[cur - g] == 2) ||
+               (a.row < g - 1 && occ_[cur + g] == 2) ||
+               (a.col > 0 && occ_[cur - 1] == 2) ||
+               (a.col < g - 1 && occ_[cur + 1] == 2);
+    m += kLbfNumActions;
+  }
+}
+
+EpisodeInfo LbfEnv::episode_info() const {
+  EpisodeInfo info;
+  int eaten = 0;
+  for (const LbfFood& f : foods_) eaten += f.eaten;
+  info.percent_eaten = foods_.empty() ? 0.0 : 100.0 * eaten / foods_.size();
+  return info;
+}
+
+json LbfEnv::ToJson() const {
+  json agents = json::array(), foods = json::array();
+  for (const LbfAgent& a : agents_) {
+    agents.push_back({{"row", a.row},
+                      {"col", a.col},
+                      {"level", a.level},
+                      {"loading", a.loading}});
+  }
+  for (const LbfFood& f : foods_) {
+    foods.push_back({{"row", f.row},
+                     {"col", f.col},
+                     {"level", f.level},
+                     {"eaten", f.eaten}});
+  }
+  json j = {{"family", "lbf"}};
+  if (!task_name_.empty()) j["task"] = task_name_;
+  j["config"] = LbfConfigToJson(config_);
+  j["state"] = {
+      {"step_count", step_count_}, {"agents", agents}, {"foods", foods}};
+  j["rng"] = rng_.SerializeState();
+  return j;
+}
+
+namespace {
+
+// Checks entity positions for a config; shared by FromJson and SetState.
+absl::Status CheckEntities(const LbfConfig& c,
+                           const std::vector<LbfAgent>& agents,
+                           const std::vector<LbfFood>& foods, int step_count) {
+  const int g = c.grid_size;
+  auto in_bounds = [g](int r, int col) {
+    return r >= 0 && col >= 0 && r < g && col < g;
+  };
+  if (static_cast<int>(agents.size()) != c.num_agents) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("field 'state.agents': expected ", c.num_agents,
+                     " agents (config.num_agents), got ", agents.size()));
+  }
+  if (static_cast<int>(foods.size()) != c.num_food) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("field 'state.foods': expected ", c.num_food,
+                     " foods (config.num_food), got ", foods.size()));
+  }
+  if (step_count < 0 || step_count > c.time_limit) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("field 'state.step_count': expected integer in [0, ",
+                     c.time_limit, "], got ", step_count));
+  }
+  for (size_t i = 0; i < agents.size(); ++i) {
+    const LbfAgent& a = agents[i];
+    if (!in_bounds(a.row, a.col) || a.level < 1) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("field 'state.agents[", i, "]': position (", a.row, ", ",
+                       a.col, ") must lie in the ", g, "x", g,
+                       " grid and level (", a.level, ") be >= 1"));
+    }
+    for (size_t j = 0; j < i; ++j) {
+      if (agents[j].row == a.row && agents[j].col == a.col) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("field 'state.agents[", i, "]': cell (", a.row, ", ",
+                         a.col, ") is already taken by agent ", j));
+      }
+    }
+  }
+  for (size_t f = 0; f < foods.size(); ++f) {
+    const LbfFood& food = foods[f];
+    if (!in_bounds(food.row, food.col) || food.level < 1) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("field 'state.foods[", f, "]': position (", food.row,
+                       ", ", food.col, ") must lie in the ", g, "x", g,
+                       " grid and level (", food.level, ") be >= 1"));
+    }
+    if (food.eaten) continue;
+    for (size_t j = 0; j < f; ++j) {
+      if (!foods[j].eaten && foods[j].row == food.row &&
+          foods[j].col == food.col) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("field 'state.foods[", f, "]': cell (", food.row, ", ",
+                         food.col, ") already holds uneaten food ", j));
+      }
+    }
+    for (size_t i = 0; i < agents.size(); ++i) {
+      if (agents[i].row == food.row && agents[i].col == food.col) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("field 'state.foods[", f, "]': cell (", food.row, ", ",
+                         food.col, ") is occupied by agent ", i,
+                         " (only eaten food may share a cell)"));
+      }
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status LbfEnv::FromJson(const json& scenario) {
+  namespace ju = json_util;
+  const json *config_json = nullptr, *state = nullptr;
+  RETURN_IF_ERROR(ju::ReadEnvelope(scenario, "lbf", &config_json, &state));
+  RETURN_IF_ERROR(
+      ju::CheckKeys(*state, "state", {"step_count", "agents", "foods"}));
+  const json *agents_json = nullptr, *foods_json = nullptr;
+  RETURN_IF_ERROR(ju::GetArray(*state, "state", "agents", -1, &agents_json));
+  RETURN_IF_ERROR(ju::GetArray(*state, "state", "foods", -1, &foods_json));
+  // num_agents / num_food default to the state's array lengths.
+  json cj = *config_json;
+  if (!cj.contains("num_agents") && !agents_json->empty())
+    cj["num_agents"] = agents_json->size();
+  if (!cj.contains("num_food") && !foods_json->empty())
+    cj["num_food"] = foods_json->size();
+  ASSIGN_OR_RETURN(LbfConfig config, LbfConfigFromJson(cj, "config"));
+  const int g = config.grid_size;
+  if (static_cast<int>(agents_json->size()) != config.num_agents) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "field 'state.agents': expected array of ", config.num_agents,
+        " elements (config.num_agents), got array of ", agents_json->size(),
+        " elements"));
+  }
+  if (static_cast<int>(foods_json->size()) != config.num_food) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("field 'state.foods': expected array of ", config.num_food,
+                     " elements (config.num_food), got array of ",
+                     foods_json->size(), " elements"));
+  }
+  std::vector<LbfAgent> agents(config.num_agents);
+  for (int i = 0; i < config.num_agents; ++i) {
+    const std::string where = ju::IndexPath("state.agents", i);
+    const json& a = (*agents_json)[i];
+    RETURN_IF_ERROR(
+        ju::CheckKeys(a, where, {"row", "col", "level", "loading"}));
+    RETURN_IF_ERROR(ju::GetInt(a, where, "row", 0, g - 1, &agents[i].row));
+    RETURN_IF_ERROR(ju::GetInt(a, where, "col", 0, g - 1, &agents[i].col));
+    RETURN_IF_ERROR(
+        ju::GetInt(a, where, "level", 1, kMaxLevel, &agents[i].level));
+    RETURN_IF_ERROR(ju::OptBool(a, where, "loading", &agents[i].loading));
+  }
+  std::vector<LbfFood> foods(config.num_food);
+  for (int f = 0; f < config.num_food; ++f) {
+    const std::string where = ju::IndexPath("state.foods", f);
+    const json& o = (*foods_json)[f];
+    RETURN_IF_ERROR(ju::CheckKeys(o, where, {"row", "col", "level", "eaten"}));
+    RETURN_IF_ERROR(ju::GetInt(o, where, "row", 0, g - 1, &foods[f].row));
+    RETURN_IF_ERROR(ju::GetInt(o, where, "col", 0, g - 1, &foods[f].col));
+    RETURN_IF_ERROR(
+        ju::GetInt(o, where, "level", 1, kMaxLevel, &foods[f].level));
+    RETURN_IF_ERROR(ju::OptBool(o, where, "eaten", &foods[f].eaten));
+  }
+  int step_count = 0;
+  RETURN_IF_ERROR(ju::OptInt(*state, "state", "step_count", 0,
+                             config.time_limit, &step_count));
+  RETURN_IF_ERROR(CheckEntities(config, agents, foods, step_count));
+  Rng rng = rng_;
+  if (auto it = scenario.find("rng"); it != scenario.end() && !it->is_null()) {
+    if (!it->is_string()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "field 'rng': expected string, got ", ju::Describe(*it)));
+    }
+    if (absl::Status s = rng.RestoreState(it->get<std::string>()); !s.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("field 'rng': ", s.message()));
+    }
+  }
+  std::string task;
+  RETURN_IF_ERROR(ju::OptString(scenario, "", "task", &task));
+  // Commit.
+  config_ = config;
+  Resize();
+  agents_ = std::move(agents);
+  foods_ = std::move(foods);
+  step_count_ = step_count;
+  rng_ = rng;
+  task_name_ = task;
+  RebuildCaches();
+  return absl::OkStatus();
+}
+
+absl::Status LbfEnv::SetState(const std::vector<LbfAgent>& agents,
+                              const std::vector<LbfFood>& foods,
+                              int step_count) {
+  RETURN_IF_ERROR(CheckEntities(config_, agents, foods, step_count));
+  agents_ = agents;
+  foods_ = foods;
+  step_count_ = step_count;
+  RebuildCaches();
+  return absl::OkStatus();
+}
+
+std::string LbfEnv::Render() const {
+  // Cells: '.' empty, agent i as 'A'+i ('a'+i while loading), uneaten food
+  // as its level (1-9, '*' above). A legend follows.
+  const int g = config_.grid_size;
+  std::string grid(static_cast<size_t>(g) * (2 * g + 1), ' ');
+  auto put = [&](int r, int c, char ch) {
+    grid[r * (2 * g + 1) + 2 * c + 1] = ch;
+  };
+  for (int r = 0; r < g; ++r) {
+    for (int c = 0; c < g; ++c) put(r, c, '.');
+    grid[r * (2 * g + 1) + 2 * g] = '\n';
+  }
+  for (const LbfFood& f : foods_) {
+    if (!f.eaten)
+      put(f.row, f.col, f.level <= 9 ? static_cast<char>('0' + f.level) : '*');
+  }
+  for (size_t i = 0; i < agents_.size(); ++i) {
+    const char base = agents_[i].loading ? 'a' : 'A';
+    put(agents_[i].row, agents_[i].col,
+        i < 26 ? static_cast<char>(base + i) : '@');
+  }
+  int eaten = 0;
+  for (const LbfFood& f : foods_) eaten += f.eaten;
+  std::string out = absl::StrFormat("LBF %dx%d step %d/%d, eaten %d/%d%s\n", g,
+                                    g, step_count_, config_.time_limit, eaten,
+                                    static_cast<int>(foods_.size()),
+                                    terminated_  ? " (terminated)"
+                                    : truncated_ ? " (truncated)"
+                                                 : "");
+  out += grid;
+  for (size_t i = 0; i < agents_.size(); ++i) {
+    const LbfAgent& a = agents_[i];
+    absl::StrAppendFormat(&out, "agent %d %c at (%d,%d) level %d%s\n",
+                          static_cast<int>(i),
+                          i < 26 ? static_cast<char>('A' + i) : '@', a.row,
+                          a.col, a.level, a.loading ? " loading" : "");
+  }
+  for (size_t f = 0; f < foods_.size(); ++f) {
+    const LbfFood& o = foods_[f];
+    absl::StrAppendFormat(&out, "food %d at (%d,%d) level %d%s\n",
+                          static_cast<int>(f), o.row, o.col, o.level,
+                          o.eaten ? " eaten" : "");
+  }
+  return out;
+}
+
+bool LbfEnv::DrawFrame(Canvas* canvas) const {
+  const int g = config_.grid_size, cell = 20;
+  canvas->Resize(g * cell + 1, g * cell + 1, {255, 255, 255});
+  for (int r = 0; r < g; ++r) {
+    for (int c = 0; c < g; ++c)
+      canvas->FillCell(r, c, cell, {235, 235, 235}, 1);
+  }
+  for (const LbfFood& f : foods_) {
+    if (f.eaten) continue;
+    const int shade = std::max(60, 200 - 40 * f.level);
+    canvas->FillCell(f.row, f.col, cell,
+                     {40, static_cast<uint8_t>(shade + 40), 40}, 2);
+    // Level pips.
+    for (int k = 0; k < std::min(f.level, 9); ++k) {
+      canvas->FillRect(f.col * cell + 4 + (k % 3) * 4,
+                       f.row * cell + 4 + (k / 3) * 4, 2, 2, {255, 255, 255});
+    }
+  }
+  static const Rgb kColors[] = {{220, 50, 47},  {38, 139, 210},  {211, 54, 130},
+                                {181, 137, 0},  {108, 113, 196}, {203, 75, 22},
+                                {42, 161, 152}, {90, 90, 90}};
+  for (size_t i = 0; i < agents_.size(); ++i) {
+    const LbfAgent& a = agents_[i];
+    if (a.loading) canvas->FillCell(a.row, a.col, cell, {0, 0, 0}, 1);
+    canvas->FillCell(a.row, a.col, cell, kColors[i % 8], 3);
+    for (int k = 0; k < std::min(a.level, 9); ++k) {
+      canvas->FillRect(a.col * cell + 5 + (k % 3) * 4,
+                       a.row * cell + 5 + (k / 3) * 4, 2, 2, {255, 255, 255});
+    }
+  }
+  return true;
+}
+
+}  // namespace mtmarl::envs::lbf

@@ -1,0 +1,27 @@
+// File: envs/lbf/lbf_tasks.h
+//
+// The 9 LBF tasks of the paper (envs spec §1.6): 5 train, 4 test, all with
+// fov 2 (5x5 view), Lmax 2, force_coop false, T = 100 (spec §8 a). Descriptor
+// {"max_level", Lmax}, {"agents", P}; HL-Gauss value support [-1, 1].
+// Returns a fresh table on each call (the registry keeps one copy).
+#ifndef MTMARL_ENVS_LBF_LBF_TASKS_H_
+#define MTMARL_ENVS_LBF_LBF_TASKS_H_
+
+#include <vector>
+
+#include "envs/core/task.h"
+#include "envs/lbf/lbf.h"
+
+namespace mtmarl::envs {
+
+std::vector<Task> LbfTasks();
+
+namespace lbf {
+// The Task for one config (used by LbfTasks, tests and tools).
+Task MakeLbfTask(const std::string& scenario, Split split,
+                 const LbfConfig& config);
+}  // namespace lbf
+
+}  // namespace mtmarl::envs
+
+#endif  // MTMARL_ENVS_LBF_LBF_TASKS_H_

@@ -1,0 +1,18 @@
+# mtmarl_envs: the task registry joining every env family present in the tree.
+# Families land independently; each one found is linked and announced to
+# registry.cc with MTMARL_HAVE_<FAMILY>.
+mtmarl_cc_library(NAME mtmarl_envs
+  SRCS registry.cc
+  HDRS registry.h
+  DEPS mtmarl_envs_core absl::strings)
+foreach(family lbf rware connector smax)
+  if(TARGET mtmarl_envs_${family})
+    string(TOUPPER ${family} FAMILY_UPPER)
+    target_link_libraries(mtmarl_envs PUBLIC mtmarl_envs_${family})
+    target_compile_definitions(mtmarl_envs PRIVATE MTMARL_HAVE_${FAMILY_UPPER})
+  endif()
+endforeach()
+
+mtmarl_cc_test(NAME registry_test SRCS registry_test.cc DEPS mtmarl_envs)
+# The generic conformance suite over every registered task.
+mtmarl_cc_test(NAME conformance_test SRCS conformance_test.cc DEPS mtmarl_envs TIMEOUT 900)
