@@ -4,10 +4,26 @@ find_package(zstd REQUIRED)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(CLI11 REQUIRED)
 
-# Storage layer only (no env dependency).
+# Storage layer and statistics (no env dependency).
 mtmarl_cc_library(NAME mtmarl_data_store
-  SRCS zarr.cc dataset.cc
-  HDRS zarr.h dataset.h batch.h
-  DEPS mtmarl_common zstd::libzstd_shared OpenSSL::Crypto nlohmann_json::nlohmann_json)
+  SRCS zarr.cc dataset.cc stats.cc
+  HDRS zarr.h dataset.h stats.h batch.h
+  DEPS mtmarl_common absl::str_format zstd::libzstd_shared OpenSSL::Crypto
+       nlohmann_json::nlohmann_json)
 
 mtmarl_cc_test(NAME data_store_test SRCS store_test.cc DEPS mtmarl_data_store LABELS unit)
+
+# Collection and the sampler need the envs (tasks, experts, FamilyLayout).
+if(TARGET mtmarl_envs)
+  mtmarl_cc_library(NAME mtmarl_data
+    SRCS collect.cc sampler.cc
+    HDRS collect.h sampler.h
+    DEPS mtmarl_data_store mtmarl_envs Threads::Threads)
+
+  mtmarl_cc_binary(NAME mtdata SRCS mtdata_main.cc DEPS mtmarl_data CLI11::CLI11)
+
+  mtmarl_cc_test(NAME data_collect_test SRCS collect_test.cc DEPS mtmarl_data LABELS unit)
+  mtmarl_cc_test(NAME data_sampler_test SRCS sampler_test.cc DEPS mtmarl_data LABELS unit)
+  mtmarl_cc_test(NAME data_cli_test SRCS cli_test.cc DEPS mtmarl_data LABELS integration)
+  add_dependencies(data_cli_test mtdata)
+endif()

@@ -30,6 +30,8 @@ struct Batch {
   std::vector<uint8_t> agent_mask;  // [B, T, N]   1 = real agent, 0 = padding
   std::vector<int32_t> task_index;  // [B]   index of the sequence's task in the sampler's task list
   std::vector<int32_t> num_valid_agents;  // [B] real agents of that task
+  // [B] first dataset row (time step) of each window, for provenance/tests.
+  std::vector<int64_t> start_row;
 
   void Resize(int b, int t, int n, int o, int a) {
     batch_size = b, seq_len = t, num_agents = n, obs_width = o, num_actions = a;
@@ -43,6 +45,7 @@ struct Batch {
     agent_mask.resize(btn);
     task_index.resize(b);
     num_valid_agents.resize(b);
+    start_row.resize(b);
   }
 };
 

@@ -205,6 +205,13 @@ absl::StatusOr<DatasetManifest> DatasetManifest::FromJson(
 }
 
 absl::StatusOr<DatasetManifest> ReadManifest(const std::string& dir) {
+  if (!IsDir(dir) && IsDir(dir + ".partial")) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("dataset '", dir, "' is not finished: '", dir,
+                     ".partial' holds an interrupted collection; rerun the "
+                     "same `mtdata collect` "
+                     "command to resume it"));
+  }
   if (!IsDir(dir)) {
     return absl::NotFoundError(
         absl::StrCat("dataset directory '", dir,

@@ -1,0 +1,150 @@
+// End-to-end tests of the mtdata CLI on a real registered task (LBF).
+#include <sys/stat.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <string>
+
+#include "absl/strings/str_cat.h"
+#include "envs/common/file_util.h"
+#include "envs/common/status_matchers.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "nlohmann/json.hpp"
+#include "worker/data/dataset.h"
+
+namespace mtmarl::data {
+namespace {
+
+using ::testing::HasSubstr;
+
+bool Exists(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0;
+}
+
+struct Result {
+  int rc = -1;
+  std::string out;  // stdout + stderr
+};
+
+Result Run(const std::string& args) {
+  const char* bin = std::getenv("MTMARL_BINARY_DIR");
+  const std::string exe =
+      absl::StrCat(bin != nullptr ? bin : ".", "/bin/mtdata");
+  Result r;
+  FILE* p = ::popen(absl::StrCat(exe, " ", args, " 2>&1").c_str(), "r");
+  if (p == nullptr) return r;
+  char buf[4096];
+  size_t n;
+  while ((n = std::fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+  const int status = ::pclose(p);
+  r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto d = MakeTempDir("mtdata_cli_test");
+    ASSERT_TRUE(d.ok());
+    tmp_ = *d;
+  }
+  void TearDown() override { (void)RemoveAll(tmp_); }
+  std::string tmp_;
+};
+
+TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
+  const std::string out = tmp_ + "/lbf8";
+  Result c = Run(absl::StrCat(
+      "collect lbf/8x8-2p-2f --rollouts 3 --seed 1 --out ", out,
+      " --episodes-per-rollout 4 --reference-episodes 8 --threads 2 "
+      "--quiet"));
+  ASSERT_EQ(c.rc, 0) << c.out;
+  EXPECT_THAT(c.out, HasSubstr("12 episodes"));
+  EXPECT_TRUE(Exists(out + "/manifest.json"));
+  EXPECT_FALSE(Exists(out + ".partial"));
+
+  Result s = Run(absl::StrCat("stats ", out, " --format json"));
+  ASSERT_EQ(s.rc, 0) << s.out;
+  const nlohmann::json j = nlohmann::json::parse(s.out);
+  EXPECT_EQ(j["task"], "lbf/8x8-2p-2f");
+  EXPECT_EQ(j["subsets"]["all"]["episodes"], 12);
+  EXPECT_EQ(j["subsets"]["low"]["episodes"], 8);
+  EXPECT_EQ(j["subsets"]["high"]["episodes"], 4);
+  EXPECT_EQ(j["checkpoints"].size(), 3u);
+  Result t = Run(absl::StrCat("stats ", out));
+  ASSERT_EQ(t.rc, 0) << t.out;
+  EXPECT_THAT(t.out, HasSubstr("reference return (expert)"));
+
+  Result v = Run(absl::StrCat("verify ", out));
+  EXPECT_EQ(v.rc, 0) << v.out;
+  EXPECT_THAT(v.out, HasSubstr("chunks OK"));
+
+  Result p = Run(absl::StrCat("sample ", out,
+                              " --batch-size 16 --seq-len 10 --batches 2"));
+  ASSERT_EQ(p.rc, 0) << p.out;
+  EXPECT_THAT(p.out, HasSubstr("B=16, T=10"));
+  EXPECT_THAT(p.out, HasSubstr("lbf/8x8-2p-2f:16"));
+
+  Result q = Run(absl::StrCat("sample ", out, " --quality medium"));
+  EXPECT_NE(q.rc, 0);
+  EXPECT_THAT(q.out, HasSubstr("unknown quality filter 'medium'"));
+
+  // A corrupted chunk fails verification, naming the file.
+  const std::string chunk = out + "/team_rewards/0";
+  {
+    std::fstream f(chunk, std::ios::in | std::ios::out | std::ios::binary);
+    ASSERT_TRUE(f.good());
+    f.seekp(9);
+    f.put('\x01');
+  }
+  Result bad = Run(absl::StrCat("verify ", out));
+  EXPECT_EQ(bad.rc, 1);
+  EXPECT_THAT(bad.out, HasSubstr("DATA_LOSS"));
+  EXPECT_THAT(bad.out, HasSubstr(chunk));
+  Result bad_stats = Run(absl::StrCat("stats ", out));
+  EXPECT_EQ(bad_stats.rc, 1);
+}
+
+TEST_F(CliTest, BadInputExitsNonZeroAndWritesNothing) {
+  const std::string out = tmp_ + "/x";
+  Result unknown = Run(
+      absl::StrCat("collect lbf/9x9-nope --rollouts 2 --seed 1 --out ", out));
+  EXPECT_EQ(unknown.rc, 1);
+  EXPECT_THAT(unknown.out, HasSubstr("lbf/9x9-nope"));
+  EXPECT_FALSE(Exists(out));
+  EXPECT_FALSE(Exists(out + ".partial"));
+
+  Result zero = Run(
+      absl::StrCat("collect lbf/8x8-2p-2f --rollouts 0 --seed 1 --out ", out));
+  EXPECT_EQ(zero.rc, 1);
+  EXPECT_THAT(zero.out, HasSubstr("rollouts"));
+  EXPECT_FALSE(Exists(out));
+
+  Result comp =
+      Run(absl::StrCat("collect lbf/8x8-2p-2f --rollouts 1 --seed 1 --out ",
+                       out, " --compressor lz4"));
+  EXPECT_EQ(comp.rc, 1);
+  EXPECT_THAT(comp.out, HasSubstr("unknown compressor"));
+  EXPECT_FALSE(Exists(out));
+
+  Result missing = Run(absl::StrCat("stats ", tmp_, "/nothing"));
+  EXPECT_EQ(missing.rc, 1);
+  EXPECT_THAT(missing.out, HasSubstr("does not exist"));
+
+  Result foreign = Run(absl::StrCat("stats ", tmp_));
+  EXPECT_EQ(foreign.rc, 1);
+  EXPECT_THAT(foreign.out, HasSubstr("not an mtmarl dataset"));
+
+  Result format = Run(absl::StrCat("stats ", tmp_, " --format xml"));
+  EXPECT_NE(format.rc, 0);
+
+  Result usage = Run("collect");
+  EXPECT_NE(usage.rc, 0);
+}
+
+}  // namespace
+}  // namespace mtmarl::data

@@ -1,0 +1,296 @@
+// Tests of dataset collection and statistics (toy tasks with a scripted
+// expert).
+#include "worker/data/collect.h"
+
+#include <sys/stat.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "envs/common/file_util.h"
+#include "envs/common/logging.h"
+#include "envs/common/status_matchers.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "worker/data/dataset.h"
+#include "worker/data/stats.h"
+#include "worker/data/test_tasks_for_test.h"
+
+namespace mtmarl::data {
+namespace {
+
+using ::mtmarl::testing::IsOk;
+using ::mtmarl::testing::StatusIs;
+using ::testing::HasSubstr;
+
+bool Exists(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0;
+}
+
+class CollectTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto d = MakeTempDir("mtdata_collect_test");
+    ASSERT_TRUE(d.ok());
+    tmp_ = *d;
+  }
+  void TearDown() override { (void)RemoveAll(tmp_); }
+
+  CollectConfig Config(const std::string& task, const std::string& name) const {
+    CollectConfig c;
+    c.task = task;
+    c.out_dir = tmp_ + "/" + name;
+    c.seed = 17;
+    c.rollouts = 4;
+    c.episodes_per_rollout = 6;
+    c.reference_episodes = 20;
+    c.chunk_target_bytes = 1024;  // many small chunks crossing rollouts
+    c.show_progress = false;
+    c.resolve_task = data::testing::ToyResolver();
+    return c;
+  }
+  std::string tmp_;
+};
+
+TEST_F(CollectTest, DeterministicWhateverTheThreadCount) {
+  CollectConfig c1 = Config("toy/b", "one");
+  c1.threads = 1;
+  CollectConfig c3 = Config("toy/b", "three");
+  c3.threads = 3;
+  ASSERT_OK_AND_ASSIGN(CollectSummary s1, CollectDataset(c1));
+  ASSERT_OK_AND_ASSIGN(CollectSummary s3, CollectDataset(c3));
+  EXPECT_GT(s1.manifest.chunk_sha256.size(), 8u);
+  EXPECT_EQ(s1.manifest.chunk_sha256, s3.manifest.chunk_sha256);
+  EXPECT_EQ(s1.manifest.reference.mean, s3.manifest.reference.mean);
+  EXPECT_EQ(s1.manifest.timesteps, s3.manifest.timesteps);
+  // A different seed gives different data.
+  CollectConfig other = Config("toy/b", "other");
+  other.seed = 18;
+  ASSERT_OK_AND_ASSIGN(CollectSummary so, CollectDataset(other));
+  EXPECT_NE(so.manifest.chunk_sha256, s1.manifest.chunk_sha256);
+  // ... but the same reference return: its seed is fixed per task.
+  EXPECT_EQ(so.manifest.reference.mean, s1.manifest.reference.mean);
+  EXPECT_FALSE(Exists(c1.out_dir + ".partial"));
+}
+
+TEST_F(CollectTest, InterruptedCollectionResumesToTheSameDataset) {
+  CollectConfig full = Config("toy/d", "full");
+  ASSERT_OK_AND_ASSIGN(CollectSummary ref, CollectDataset(full));
+
+  CollectConfig c = Config("toy/d", "resumed");
+  int calls = 0;
+  auto stop_after_two = [&](const CollectProgress& p) {
+    ++calls;
+    EXPECT_EQ(p.rollouts_done, calls);
+    EXPECT_EQ(p.rollouts_total, 4);
+    return p.rollouts_done < 2;
+  };
+  EXPECT_THAT(CollectDataset(c, stop_after_two).status(),
+              StatusIs(absl::StatusCode::kCancelled, HasSubstr("resume")));
+  EXPECT_FALSE(Exists(c.out_dir));
+  EXPECT_TRUE(Exists(c.out_dir + ".partial"));
+  EXPECT_THAT(ReadManifest(c.out_dir).status(),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("interrupted")));
+
+  // A different configuration must not silently reuse the partial data.
+  CollectConfig changed = c;
+  changed.rollouts = 5;
+  EXPECT_THAT(
+      CollectDataset(changed).status(),
+      StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("different")));
+
+  ASSERT_OK_AND_ASSIGN(CollectSummary resumed, CollectDataset(c));
+  EXPECT_EQ(resumed.resumed_from_rollout, 2);
+  EXPECT_EQ(resumed.manifest.chunk_sha256, ref.manifest.chunk_sha256);
+  EXPECT_EQ(resumed.manifest.timesteps, ref.manifest.timesteps);
+  ASSERT_EQ(resumed.manifest.checkpoints.size(), 4u);
+  for (int j = 0; j < 4; ++j) {
+    EXPECT_EQ(resumed.manifest.checkpoints[j].return_mean,
+              ref.manifest.checkpoints[j].return_mean);
+  }
+  EXPECT_FALSE(Exists(c.out_dir + ".partial"));
+  ASSERT_OK_AND_ASSIGN(auto reader, DatasetReader::Open(c.out_dir));
+  EXPECT_OK(reader->VerifyAll());
+}
+
+TEST_F(CollectTest, RestartDiscardsAPartialCollection) {
+  CollectConfig c = Config("toy/a", "restart");
+  EXPECT_THAT(
+      CollectDataset(c, [](const CollectProgress&) { return false; }).status(),
+      StatusIs(absl::StatusCode::kCancelled));
+  CollectConfig changed = c;
+  changed.rollouts = 2;
+  changed.resume = false;
+  ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(changed));
+  EXPECT_EQ(s.resumed_from_rollout, 0);
+  EXPECT_EQ(s.manifest.rollouts, 2);
+}
+
+TEST_F(CollectTest, RecordsEveryStepConsistently) {
+  CollectConfig c = Config("toy/d", "data");  // N=3, A=3, time limit 4
+  c.rollouts = 3;
+  ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(c));
+  const DatasetManifest& m = s.manifest;
+  EXPECT_EQ(m.task, "toy/d");
+  EXPECT_EQ(m.episodes, 18);
+  EXPECT_EQ(m.reference.episodes, 20);
+  EXPECT_EQ(m.reference.seed, kReferenceSeed);
+  ASSERT_OK_AND_ASSIGN(auto r, DatasetReader::Open(c.out_dir));
+  const int64_t T = r->rows();
+  ASSERT_EQ(T, m.timesteps);
+  const int N = 3, O = 4, A = 3;
+  std::vector<float> obs(T * N * O), rewards(T * N), team(T);
+  std::vector<int32_t> actions(T * N), rollout(T);
+  std::vector<uint8_t> legal(T * N * A), term(T), trunc(T);
+  ASSERT_OK(r->array(kObservations).ReadRows(0, T, obs.data()));
+  ASSERT_OK(r->array(kActions).ReadRows(0, T, actions.data()));
+  ASSERT_OK(r->array(kLegal).ReadRows(0, T, legal.data()));
+  ASSERT_OK(r->array(kRewards).ReadRows(0, T, rewards.data()));
+  ASSERT_OK(r->array(kTeamRewards).ReadRows(0, T, team.data()));
+  ASSERT_OK(r->array(kTerminated).ReadRows(0, T, term.data()));
+  ASSERT_OK(r->array(kTruncated).ReadRows(0, T, trunc.data()));
+  ASSERT_OK(r->array(kRollout).ReadRows(0, T, rollout.data()));
+  int64_t episodes = 0, step_in_episode = 0, truncations = 0;
+  for (int64_t t = 0; t < T; ++t) {
+    // The toy observation's first feature is the step count: observations
+    // are recorded before the step's action.
+    EXPECT_EQ(obs[t * N * O], static_cast<float>(step_in_episode))
+        << "row " << t;
+    float sum = 0;
+    for (int i = 0; i < N; ++i) {
+      const int32_t a = actions[t * N + i];
+      ASSERT_GE(a, 0);
+      ASSERT_LT(a, A);
+      EXPECT_EQ(legal[(t * N + i) * A + a], 1)
+          << "illegal action recorded at row " << t;
+      EXPECT_EQ(rewards[t * N + i],
+                static_cast<float>(a));  // toy reward = own action
+      sum += rewards[t * N + i];
+    }
+    EXPECT_EQ(team[t], sum);
+    EXPECT_FALSE(term[t] && trunc[t]);
+    const int64_t first = m.checkpoints[rollout[t]].first_row;
+    EXPECT_GE(t, first);
+    EXPECT_LT(t, first + m.checkpoints[rollout[t]].timesteps);
+    ++step_in_episode;
+    if (term[t] || trunc[t]) {
+      ++episodes;
+      truncations += trunc[t];
+      EXPECT_LE(step_in_episode, 4);  // time limit
+      step_in_episode = 0;
+    }
+  }
+  EXPECT_EQ(step_in_episode, 0);
+  EXPECT_EQ(episodes, m.episodes);
+  EXPECT_GT(truncations, 0);  // lengths 2..6 with a limit of 4
+}
+
+TEST_F(CollectTest, QualityRisesFromRandomToExpert) {
+  EXPECT_EQ(RolloutQuality(0, 122, 1.0), 0.0);
+  EXPECT_EQ(RolloutQuality(121, 122, 1.0), 1.0);
+  EXPECT_DOUBLE_EQ(RolloutQuality(61, 123, 1.0), 0.5);
+  EXPECT_DOUBLE_EQ(RolloutQuality(61, 123, 0.5), std::sqrt(0.5));
+  EXPECT_EQ(RolloutQuality(0, 1, 1.0), 1.0);
+  CollectConfig c = Config("toy/a", "quality");
+  c.rollouts = 3;
+  c.episodes_per_rollout = 40;
+  ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(c));
+  const auto& cps = s.manifest.checkpoints;
+  ASSERT_EQ(cps.size(), 3u);
+  EXPECT_EQ(cps[0].quality, 0.0);
+  EXPECT_EQ(cps[1].quality, 0.5);
+  EXPECT_EQ(cps[2].quality, 1.0);
+  // The toy expert earns the largest reward per step; random play less.
+  EXPECT_LT(cps[0].return_mean, cps[2].return_mean);
+  EXPECT_LT(cps[0].return_mean, s.manifest.reference.mean);
+}
+
+TEST_F(CollectTest, StatsAgreeWithTheCollector) {
+  CollectConfig c = Config("toy/d", "stats");
+  c.rollouts = 3;
+  ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(c));
+  ASSERT_OK_AND_ASSIGN(DatasetStats st, ComputeStats(c.out_dir));
+  EXPECT_EQ(st.all.episodes, 18);
+  EXPECT_EQ(st.all.timesteps, s.manifest.timesteps);
+  EXPECT_EQ(st.all.terminated + st.all.truncated, 18);
+  EXPECT_EQ(st.low.episodes, 12);  // rollouts 0, 1
+  EXPECT_EQ(st.high.episodes, 6);  // rollout 2
+  ASSERT_EQ(st.checkpoints.size(), 3u);
+  for (int j = 0; j < 3; ++j) {
+    const CheckpointStats& want = s.manifest.checkpoints[j];
+    const ReturnSummary& got = st.checkpoints[j].returns;
+    EXPECT_EQ(got.episodes, want.episodes);
+    EXPECT_EQ(got.timesteps, want.timesteps);
+    EXPECT_NEAR(got.mean, want.return_mean, 1e-9);
+    EXPECT_NEAR(got.min, want.return_min, 1e-9);
+    EXPECT_NEAR(got.max, want.return_max, 1e-9);
+    EXPECT_LE(got.p25, got.median);
+    EXPECT_LE(got.median, got.p75);
+    EXPECT_NEAR(got.normalised_mean,
+                want.return_mean / s.manifest.reference.mean, 1e-9);
+  }
+  const nlohmann::json j = StatsToJson(st);
+  EXPECT_EQ(j["subsets"]["high"]["episodes"], 6);
+  EXPECT_THAT(StatsToTable(st), HasSubstr("toy/d"));
+}
+
+TEST(StatsSummaryTest, QuantilesInterpolateLikeNumpy) {
+  ReturnSummary s = Summarise({4, 1, 3, 2}, 10, 2.0);
+  EXPECT_EQ(s.min, 1);
+  EXPECT_EQ(s.max, 4);
+  EXPECT_DOUBLE_EQ(s.mean, 2.5);
+  EXPECT_DOUBLE_EQ(s.median, 2.5);
+  EXPECT_DOUBLE_EQ(s.p25, 1.75);
+  EXPECT_DOUBLE_EQ(s.p75, 3.25);
+  EXPECT_DOUBLE_EQ(s.std, std::sqrt(1.25));
+  EXPECT_DOUBLE_EQ(s.normalised_mean, 1.25);
+}
+
+TEST_F(CollectTest, BadInputIsAClearErrorAndWritesNothing) {
+  struct Case {
+    std::function<void(CollectConfig*)> edit;
+    absl::StatusCode code;
+    std::string message;
+  };
+  const std::vector<Case> cases = {
+      {[](CollectConfig* c) { c->task = "toy/zzz"; },
+       absl::StatusCode::kNotFound, "toy/zzz"},
+      {[](CollectConfig* c) { c->rollouts = 0; },
+       absl::StatusCode::kInvalidArgument, "rollouts"},
+      {[](CollectConfig* c) { c->episodes_per_rollout = 0; },
+       absl::StatusCode::kInvalidArgument, "episodes-per-rollout"},
+      {[](CollectConfig* c) { c->threads = 0; },
+       absl::StatusCode::kInvalidArgument, "threads"},
+      {[](CollectConfig* c) { c->quality_exponent = -1; },
+       absl::StatusCode::kInvalidArgument, "exponent"},
+      {[](CollectConfig* c) { c->task = "toy/noexpert"; },
+       absl::StatusCode::kFailedPrecondition, "expert"},
+      {[](CollectConfig* c) { c->task = ""; },
+       absl::StatusCode::kInvalidArgument, "task"},
+  };
+  for (const Case& k : cases) {
+    CollectConfig c = Config("toy/a", "bad/nested/out");
+    k.edit(&c);
+    EXPECT_THAT(CollectDataset(c).status(),
+                StatusIs(k.code, HasSubstr(k.message)));
+    EXPECT_FALSE(Exists(tmp_ + "/bad")) << k.message;
+  }
+  // An existing output is never overwritten.
+  ASSERT_OK(MakeDirs(tmp_ + "/exists"));
+  CollectConfig c = Config("toy/a", "exists");
+  EXPECT_THAT(CollectDataset(c).status(),
+              StatusIs(absl::StatusCode::kAlreadyExists, HasSubstr("exists")));
+  EXPECT_FALSE(Exists(tmp_ + "/exists.partial"));
+  // A foreign directory in the way of the staging directory is left alone.
+  ASSERT_OK(MakeDirs(tmp_ + "/foreign.partial"));
+  c = Config("toy/a", "foreign");
+  EXPECT_THAT(CollectDataset(c).status(),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("not made by")));
+}
+
+}  // namespace
+}  // namespace mtmarl::data
