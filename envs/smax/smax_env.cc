@@ -76,6 +76,8 @@ void SmaxEnv::Init(const SmaxConfig& config) {
   enemy_actions_.assign(m_, kSmaxStopAction);
   scratch_idx_.assign(std::max(n_, m_), 0);
   shootable_.assign(n_, 0);
+  sweep_order_.resize(num_units_);
+  for (int u = 0; u < num_units_; ++u) sweep_order_[u] = u;
   RefreshUnitStats();
 }
 
@@ -90,6 +92,9 @@ void SmaxEnv::RefreshUnitStats() {
     damage_[u] = t.attack;
     base_cd_[u] = t.weapon_cooldown;
   }
+  max_radius_ = 0.f;
+  for (int u = 0; u < num_units_; ++u)
+    max_radius_ = std::max(max_radius_, radius_[u]);
 }
 
 void SmaxEnv::Seed(uint64_t seed, uint64_t instance) {
@@ -124,29 +129,60 @@ void SmaxEnv::Reset() {
 }
 
 void SmaxEnv::PushApart() {
+  // Sweep and prune: units sorted by (x, index) (insertion sort from the
+  // previous order, which is nearly sorted; the result depends only on the
+  // positions, so the float summation order is canonical), and only pairs
+  // closer in x than the largest contact distance are examined. Pairs further
+  // apart have overlap max(0, r / (d + 1e-6) - 1) = 0 and add nothing.
   const bool head = config_.head_semantics;
-  std::fill(push_x_.begin(), push_x_.end(), 0.f);
-  std::fill(push_y_.begin(), push_y_.end(), 0.f);
-  for (int i = 0; i < num_units_; ++i) {
-    if (head && !alive_[i]) continue;
-    const float xi = px_[i], yi = py_[i], ri = radius_[i];
-    for (int j = i + 1; j < num_units_; ++j) {
-      if (head && !alive_[j]) continue;
-      const float dx = xi - px_[j], dy = yi - py_[j];
+  int* order = sweep_order_.data();
+  for (int a = 1; a < num_units_; ++a) {
+    const int u = order[a];
+    const float key = px_[u];
+    int b = a - 1;
+    while (b >= 0 &&
+           (px_[order[b]] > key || (px_[order[b]] == key && order[b] > u))) {
+      order[b + 1] = order[b];
+      --b;
+    }
+    order[b + 1] = u;
+  }
+  float* __restrict x = px_.data();
+  float* __restrict y = py_.data();
+  float* __restrict fx = push_x_.data();
+  float* __restrict fy = push_y_.data();
+  const float* __restrict rad = radius_.data();
+  const uint8_t* __restrict alive = alive_.data();
+  const int units = num_units_;
+  for (int i = 0; i < units; ++i) fx[i] = fy[i] = 0.f;
+  const float reach = 2.f * max_radius_;
+  for (int a = 0; a < units; ++a) {
+    const int i = order[a];
+    if (head && !alive[i]) continue;
+    const float xi = x[i], yi = y[i], ri = rad[i];
+    float sx = 0.f, sy = 0.f;
+    for (int b = a + 1; b < units; ++b) {
+      const int j = order[b];
+      const float dx = xi - x[j];
+      if (-dx >= reach) break;
+      const float dy = yi - y[j];
+      if (std::abs(dy) >= reach || (head && !alive[j])) continue;
       const float d2 = dx * dx + dy * dy;
-      const float r = ri + radius_[j];
+      const float r = ri + rad[j];
       if (d2 >= r * r) continue;  // no overlap: r / (d + 1e-6) - 1 <= 0
       const float overlap = r / (std::sqrt(d2) + 1e-6f) - 1.f;
       if (overlap <= 0.f) continue;
-      push_x_[i] += dx * overlap;
-      push_y_[i] += dy * overlap;
-      push_x_[j] -= dx * overlap;
-      push_y_[j] -= dy * overlap;
+      sx += dx * overlap;
+      sy += dy * overlap;
+      fx[j] -= dx * overlap;
+      fy[j] -= dy * overlap;
     }
+    fx[i] += sx;
+    fy[i] += sy;
   }
-  for (int i = 0; i < num_units_; ++i) {
-    px_[i] += push_x_[i] * 0.5f;
-    py_[i] += push_y_[i] * 0.5f;
+  for (int i = 0; i < units; ++i) {
+    x[i] += fx[i] * 0.5f;
+    y[i] += fy[i] * 0.5f;
   }
 }
 

@@ -133,6 +133,8 @@ class SmaxEnv : public Env {
       push_y_, health_before_;
   std::vector<int> attack_id_, attack_target_, enemy_actions_, scratch_idx_;
   std::vector<uint8_t> shootable_;
+  std::vector<int> sweep_order_;  // units by x, reused by PushApart
+  float max_radius_ = 0.f;
   int step_ = 0;
   bool done_ = false;
   bool terminated_ = false;
