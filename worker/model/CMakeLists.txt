@@ -1,0 +1,13 @@
+# worker/model: the Sable / Oryx network (models spec §1).
+mtmarl_cc_library(NAME mtmarl_model_config
+  SRCS model_config.cc
+  HDRS model_config.h
+  DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json)
+
+mtmarl_cc_library(NAME mtmarl_model TORCH
+  SRCS retention.cc sable.cc
+  HDRS retention.h sable.h
+  DEPS mtmarl_model_config mtmarl_common)
+
+mtmarl_cc_test(NAME retention_test TORCH SRCS retention_test.cc DEPS mtmarl_model)
+mtmarl_cc_test(NAME sable_test TORCH SRCS sable_test.cc DEPS mtmarl_model)

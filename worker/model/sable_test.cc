@@ -1,0 +1,223 @@
+// SableNet: parameter counts (spec §1.9), padding invisibility (§1.8),
+// teacher-forced window == recurrent execution, init and masking.
+#include "worker/model/sable.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+namespace mtmarl::model {
+namespace {
+
+ModelConfig RwareConfig(int embed) {
+  ModelConfig c;
+  c.obs_width = 66;  // Jumanji RWARE, sensor range 1
+  c.num_actions = 5;
+  c.embed_dim = embed;
+  c.num_heads = 4;
+  c.num_blocks = 1;
+  c.q_head = QHeadKind::kHlGauss;
+  c.hl_gauss_bins = 51;
+  c.value_min = -20;
+  c.value_max = 20;
+  return c;
+}
+
+TEST(SableParamsTest, PaperParameterCountsOnRware) {
+  const std::pair<int, int64_t> cases[] = {
+      {64, 116582}, {512, 6206022}, {768, 13830854}};
+  for (const auto& [embed, expected] : cases) {
+    ModelConfig c = RwareConfig(embed);
+    ASSERT_TRUE(ValidateModelConfig(c).ok());
+    SableNet net(c);
+    EXPECT_EQ(net->NumParameters(), expected) << "embed " << embed;
+    EXPECT_EQ(ExpectedParameterCount(c), expected) << "embed " << embed;
+  }
+}
+
+TEST(SableParamsTest, FormulaMatchesModuleForOtherShapes) {
+  for (QHeadKind q :
+       {QHeadKind::kNone, QHeadKind::kScalar, QHeadKind::kHlGauss}) {
+    for (int blocks : {1, 2}) {
+      for (bool policy : {true, false}) {
+        if (!policy && q == QHeadKind::kNone) continue;
+        ModelConfig c = RwareConfig(32);
+        c.obs_width = 71;
+        c.num_actions = 7;
+        c.num_heads = 2;
+        c.num_blocks = blocks;
+        c.q_head = q;
+        c.policy_head = policy;
+        SableNet net(c);
+        EXPECT_EQ(net->NumParameters(), ExpectedParameterCount(c))
+            << QHeadKindName(q) << " blocks " << blocks << " policy " << policy;
+      }
+    }
+  }
+  ModelConfig scalar = RwareConfig(64);
+  scalar.q_head = QHeadKind::kScalar;
+  EXPECT_EQ(ExpectedParameterCount(scalar), 100332);  // spec §1.9 table
+}
+
+TEST(SableParamsTest, RejectsBadConfigs) {
+  ModelConfig c = RwareConfig(64);
+  c.embed_dim = 40;  // not divisible by H^2 = 16
+  EXPECT_FALSE(ValidateModelConfig(c).ok());
+  c = RwareConfig(64);
+  c.value_max = c.value_min;
+  EXPECT_FALSE(ValidateModelConfig(c).ok());
+  auto parsed = ModelConfigFromJson({{"embed_dims", 64}});
+  EXPECT_FALSE(parsed.ok());
+  auto round = ModelConfigFromJson(ModelConfigToJson(RwareConfig(128)));
+  ASSERT_TRUE(round.ok());
+  EXPECT_EQ(round->embed_dim, 128);
+  EXPECT_EQ(round->q_head, QHeadKind::kHlGauss);
+}
+
+ModelConfig SmallConfig() {
+  ModelConfig c;
+  c.obs_width = 6;
+  c.num_actions = 4;
+  c.embed_dim = 16;
+  c.num_heads = 2;
+  c.num_blocks = 2;
+  c.q_head = QHeadKind::kHlGauss;
+  c.hl_gauss_bins = 11;
+  return c;
+}
+
+SableInputs RandomWindow(int64_t b, int64_t t, int64_t n, const ModelConfig& c,
+                         uint64_t seed) {
+  torch::manual_seed(seed);
+  SableInputs in;
+  in.obs = torch::randn({b, t, n, c.obs_width});
+  in.actions = torch::randint(0, c.num_actions, {b, t, n}, torch::kInt64);
+  in.legal = torch::rand({b, t, n, c.num_actions}) > 0.3;
+  // Every agent keeps its dataset action legal.
+  in.legal.scatter_(3, in.actions.unsqueeze(-1), true);
+  in.agent_mask = torch::ones({b, t, n});
+  in.resets = torch::zeros({b, t});
+  in.resets[0][2] = 1;
+  return in;
+}
+
+TEST(SableNetTest, InitialisationFollowsReference) {
+  ModelConfig c = SmallConfig();
+  c.embed_dim = 64;
+  c.num_heads = 4;
+  SableNet net(c);
+  net->Initialize(1);
+  EncodeBlock eb(net->enc_blocks->ptr<EncodeBlockImpl>(0));
+  EXPECT_EQ(eb->ffn->w_gate->weight.abs().max().item<float>(), 0.f);
+  const double std = eb->retention->w_q->weight.std().item<double>();
+  EXPECT_NEAR(std, 1.0 / 64, 0.1 / 64);
+  // orthogonal(sqrt 2) on the (in=6, out=64) kernel: orthogonal rows of norm
+  // sqrt(2), i.e. W^T W = 2 I for the torch weight [64, 6].
+  auto w = net->obs_proj->weight;
+  auto gram = torch::matmul(w.t(), w);
+  EXPECT_LT((gram - 2 * torch::eye(6)).abs().max().item<double>(), 1e-4);
+  // Same seed, same weights; other seed, other weights.
+  SableNet again(c), other(c);
+  again->Initialize(1);
+  other->Initialize(2);
+  EXPECT_TRUE(torch::equal(net->obs_proj->weight, again->obs_proj->weight));
+  EXPECT_FALSE(torch::equal(net->obs_proj->weight, other->obs_proj->weight));
+}
+
+TEST(SableNetTest, IllegalActionsAreMasked) {
+  ModelConfig c = SmallConfig();
+  SableNet net(c);
+  net->Initialize(3);
+  SableInputs in = RandomWindow(2, 3, 3, c, 5);
+  torch::NoGradGuard guard;
+  SableOutput out = net->Forward(in);
+  auto illegal = in.legal.logical_not();
+  EXPECT_TRUE(
+      out.logits.masked_select(illegal).eq(kMaskedValue).all().item<bool>());
+  EXPECT_TRUE(out.q.masked_select(illegal).eq(kMaskedValue).all().item<bool>());
+  auto probs = torch::softmax(out.logits, -1);
+  EXPECT_EQ(probs.masked_select(illegal).abs().max().item<float>(), 0.f);
+  EXPECT_FALSE(torch::isnan((probs * out.q).sum(-1)).any().item<bool>());
+  // HL-Gauss expectation lies inside the support.
+  auto legal_q = out.q_raw;
+  EXPECT_LE(legal_q.max().item<double>(), c.value_max);
+  EXPECT_GE(legal_q.min().item<double>(), c.value_min);
+  EXPECT_EQ(out.q_logits.sizes(), (std::vector<int64_t>{2, 3, 3, 4, 11}));
+}
+
+// Padded agents (zero obs, zero token, appended after the real ones) change
+// nothing for the real agents (spec §1.8).
+TEST(SableNetTest, PaddedAgentsAreInvisible) {
+  for (int chunk : {0, 1}) {
+    ModelConfig c = SmallConfig();
+    c.chunk_steps = chunk;
+    SableNet net(c);
+    net->Initialize(9);
+    const int64_t b = 3, t = 5, n = 3, pad = 2;
+    SableInputs in = RandomWindow(b, t, n, c, 17);
+    SableInputs padded = in;
+    padded.obs =
+        torch::cat({in.obs, torch::zeros({b, t, pad, c.obs_width})}, 2);
+    padded.actions =
+        torch::cat({in.actions, torch::zeros({b, t, pad}, torch::kInt64)}, 2);
+    auto pad_legal = torch::zeros({b, t, pad, c.num_actions}, torch::kBool);
+    pad_legal.select(3, 0).fill_(true);
+    padded.legal = torch::cat({in.legal, pad_legal}, 2);
+    padded.agent_mask =
+        torch::cat({in.agent_mask, torch::zeros({b, t, pad})}, 2);
+    torch::NoGradGuard guard;
+    SableOutput a = net->Forward(in);
+    SableOutput p = net->Forward(padded);
+    auto real = [&](const torch::Tensor& x) { return x.slice(2, 0, n); };
+    EXPECT_LT((a.logits - real(p.logits)).abs().max().item<double>(), 1e-5);
+    EXPECT_LT((a.q_raw - real(p.q_raw)).abs().max().item<double>(), 1e-5);
+    // A pad with a non-zero observation would not be invisible (the test can
+    // fail).
+    padded.obs.slice(2, n, n + pad).fill_(1.0);
+    SableOutput bad = net->Forward(padded);
+    EXPECT_GT((a.logits - real(bad.logits)).abs().max().item<double>(), 1e-4);
+  }
+}
+
+// The teacher-forced window pass and step-by-step recurrent execution fed the
+// same actions give the same logits and Q values.
+TEST(SableNetTest, WindowForwardMatchesRecurrentExecution) {
+  ModelConfig c = SmallConfig();
+  SableNet net(c);
+  net->Initialize(21);
+  const int64_t b = 2, t_len = 6, n = 3;
+  SableInputs in = RandomWindow(b, t_len, n, c, 23);
+  in.resets[1][4] = 1;
+  torch::NoGradGuard guard;
+  SableOutput window = net->Forward(in);
+  SableState state = net->InitialState(b, torch::kCPU);
+  for (int64_t t = 0; t < t_len; ++t) {
+    net->BeginStep(&state, in.resets.select(1, t));
+    auto obs_rep = net->EncodeStep(in.obs.select(1, t), &state);
+    auto cross_q = net->CrossQueries(obs_rep);
+    for (int64_t i = 0; i < n; ++i) {
+      torch::Tensor token = i == 0
+                                ? torch::zeros({b}, torch::kInt64)
+                                : in.actions.select(1, t).select(1, i - 1) + 1;
+      auto u =
+          net->DecodeAgent(token, obs_rep.select(1, i), cross_q, i, &state);
+      auto logits = net->PolicyLogits(u);
+      auto q = net->QValues(u, nullptr);
+      auto legal = in.legal.select(1, t).select(1, i);
+      auto wl = window.logits.select(1, t).select(1, i);
+      EXPECT_LT((logits.masked_fill(legal.logical_not(), kMaskedValue) - wl)
+                    .abs()
+                    .max()
+                    .item<double>(),
+                1e-4)
+          << "t " << t << " agent " << i;
+      EXPECT_LT((q - window.q_raw.select(1, t).select(1, i))
+                    .abs()
+                    .max()
+                    .item<double>(),
+                1e-5);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace mtmarl::model
