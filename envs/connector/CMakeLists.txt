@@ -15,3 +15,7 @@ if(TARGET connector_env_test)
 endif()
 mtmarl_cc_test(NAME connector_expert_test SRCS connector_expert_test.cc DEPS mtmarl_envs_connector)
 mtmarl_cc_test(NAME connector_tasks_test SRCS connector_tasks_test.cc DEPS mtmarl_envs_connector)
+
+find_package(CLI11 REQUIRED)
+mtmarl_cc_binary(NAME connector_eval SRCS connector_eval_main.cc
+  DEPS mtmarl_envs_connector CLI11::CLI11 absl::strings)

@@ -44,6 +44,14 @@ inline void PlaneValues(uint8_t value, float* block, float* target) {
   }
 }
 
+// Copies a kWin x kWin window of a padded plane (row stride `stride`).
+template <int kWin>
+inline void CopyWindow(const float* src, int stride, float* dst) {
+  for (int dr = 0; dr < kWin; ++dr) {
+    std::memcpy(dst + dr * kWin, src + dr * stride, sizeof(float) * kWin);
+  }
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- config ---
@@ -187,10 +195,11 @@ void ConnectorEnv::Configure(const ConnectorConfig& config) {
   spec_.blocks = {block};
 }
 
-void ConnectorEnv::ClearGrid() {
+void ConnectorEnv::ClearGrid(bool planes) {
   for (int r = 0; r < g_; ++r) {
     const int base = Index(r, 0);
     std::memset(&grid_[base], kConnectorEmpty, g_);
+    if (!planes) continue;
     std::fill(&block_f_[base], &block_f_[base] + g_, 0.f);
     std::fill(&target_f_[base], &target_f_[base] + g_, 0.f);
   }
@@ -227,7 +236,7 @@ void ConnectorEnv::Generate() {
 }
 
 bool ConnectorEnv::GenerateOnce() {
-  ClearGrid();
+  ClearGrid(/*planes=*/false);
   // A neighbour `n` of agent k's head is available if it is empty and touches
   // at most one cell of k's own wire (4-neighbourhood).
   auto available = [this](int k, int n) {
@@ -278,39 +287,40 @@ bool ConnectorEnv::GenerateOnce() {
     }
     const int first = options[count == 1 ? 0 : rng_.Below(count)];
     start_[k] = start;
-    SetCell(start, ConnectorPathValue(k));
-    SetCell(first, ConnectorHeadValue(k));
+    // The walk writes grid_ only; the float planes are rebuilt at the end.
+    grid_[start] = static_cast<uint8_t>(ConnectorPathValue(k));
+    grid_[first] = static_cast<uint8_t>(ConnectorHeadValue(k));
     walk_parent_[start] = -1;
     walk_parent_[first] = start;
     pos_[k] = first;
   }
 
   // 2. Simultaneous random walk until no agent can move (higher id wins).
-  while (true) {
-    bool any = false;
-    for (int k = 0; k < n_; ++k) {
+  // Cells only ever fill up, so an agent without an available neighbour never
+  // gets one again: `scratch_` keeps the agents still walking, in id order.
+  scratch_.clear();
+  for (int k = 0; k < n_; ++k) scratch_.push_back(k);
+  while (!scratch_.empty()) {
+    size_t kept = 0;
+    for (size_t i = 0; i < scratch_.size(); ++i) {
+      const int k = scratch_[i];
       const int count = collect(k, pos_[k]);
-      if (count == 0) {
-        proposal_[k] = -1;
-        continue;
-      }
+      if (count == 0) continue;
       const int choice = options[count == 1 ? 0 : rng_.Below(count)];
       proposal_[k] = choice;
       claim_[choice] = static_cast<int16_t>(k);
-      any = true;
+      scratch_[kept++] = k;
     }
-    if (!any) break;
-    for (int k = 0; k < n_; ++k) {
+    scratch_.resize(kept);
+    for (const int k : scratch_) {
       const int c = proposal_[k];
-      if (c < 0 || claim_[c] != k) continue;
-      SetCell(pos_[k], ConnectorPathValue(k));
-      SetCell(c, ConnectorHeadValue(k));
+      if (claim_[c] != k) continue;
+      grid_[pos_[k]] = static_cast<uint8_t>(ConnectorPathValue(k));
+      grid_[c] = static_cast<uint8_t>(ConnectorHeadValue(k));
       walk_parent_[c] = pos_[k];
       pos_[k] = c;
     }
-    for (int k = 0; k < n_; ++k) {
-      if (proposal_[k] >= 0) claim_[proposal_[k]] = -1;
-    }
+    for (const int k : scratch_) claim_[proposal_[k]] = -1;
   }
 
   // 3. Targets are the walk ends; the episode grid keeps only heads/targets.
@@ -339,20 +349,36 @@ std::vector<ConnectorEnv::Cell> ConnectorEnv::GeneratorSolution(
 
 // ------------------------------------------------------------------ step ---
 
-void ConnectorEnv::RefreshMasksAndDone() {
-  for (int k = 0; k < n_; ++k) {
-    uint8_t* m = &mask_[static_cast<size_t>(k) * kConnectorNumActions];
+void ConnectorEnv::RefreshMasksAndDone(bool keep_done) {
+  // Local copies: byte stores would otherwise force reloads of every member.
+  const uint8_t* grid = grid_.data();
+  const int* pos = pos_.data();
+  const int* target = target_.data();
+  uint8_t* mask = mask_.data();
+  uint8_t* done = done_.data();
+  const int up = offsets_[kConnectorUp], right = offsets_[kConnectorRight],
+            down = offsets_[kConnectorDown], left = offsets_[kConnectorLeft];
+  const int n = n_;
+  for (int k = 0; k < n; ++k) {
+    // Done is permanent (cells never empty again), and a done agent's mask is
+    // [1, 0, 0, 0, 0]: nothing to recompute.
+    if (keep_done && done[k]) continue;
+    uint8_t* m = mask + k * kConnectorNumActions;
+    const int head = pos[k];
+    const bool free = head != target[k];  // not connected
+    const uint8_t own = static_cast<uint8_t>(ConnectorTargetValue(k));
+    const uint8_t vu = grid[head + up], vr = grid[head + right],
+                  vd = grid[head + down], vl = grid[head + left];
+    const uint8_t mu = free & ((vu == kConnectorEmpty) | (vu == own));
+    const uint8_t mr = free & ((vr == kConnectorEmpty) | (vr == own));
+    const uint8_t md = free & ((vd == kConnectorEmpty) | (vd == own));
+    const uint8_t ml = free & ((vl == kConnectorEmpty) | (vl == own));
     m[0] = 1;
-    const bool is_connected = connected(k);
-    bool any = false;
-    for (int a = 1; a < kConnectorNumActions; ++a) {
-      const uint8_t v = grid_[pos_[k] + offsets_[a]];
-      const bool ok = !is_connected &&
-                      (v == kConnectorEmpty || v == ConnectorTargetValue(k));
-      m[a] = ok;
-      any |= ok;
-    }
-    done_[k] = is_connected || !any;
+    m[1] = mu;
+    m[2] = mr;
+    m[3] = md;
+    m[4] = ml;
+    done[k] = !(mu | mr | md | ml);
   }
 }
 
@@ -367,35 +393,58 @@ void ConnectorEnv::Step(absl::Span<const int32_t> actions,
   }
   // 1. Independent moves on the start-of-step grid; claims resolve conflicts
   // (ascending ids overwrite, so the highest id wins, as the max-merge does).
-  for (int k = 0; k < n_; ++k) {
-    connected_before_[k] = connected(k);
-    proposal_[k] = -1;
+  const int n = n_;
+  uint8_t* grid = grid_.data();
+  float* block = block_f_.data();
+  float* target_plane = target_f_.data();
+  int* pos = pos_.data();
+  const int* target = target_.data();
+  int* proposal = proposal_.data();
+  int16_t* claim = claim_.data();
+  uint8_t* before = connected_before_.data();
+  uint8_t* after = connected_after_.data();
+  bool any_move = false;
+  for (int k = 0; k < n; ++k) {
+    const bool is_connected = pos[k] == target[k];
+    before[k] = is_connected;
+    proposal[k] = -1;
     const int32_t a = actions[k];
-    if (a <= kConnectorNoop || a >= kConnectorNumActions) continue;
-    const int c = pos_[k] + offsets_[a];
-    if (!CanEnter(k, c)) continue;
-    proposal_[k] = c;
-    claim_[c] = static_cast<int16_t>(k);
+    if (a <= kConnectorNoop || a >= kConnectorNumActions || is_connected)
+      continue;
+    const int c = pos[k] + offsets_[a];
+    const uint8_t v = grid[c];
+    if (v != kConnectorEmpty && v != ConnectorTargetValue(k)) continue;
+    proposal[k] = c;
+    claim[c] = static_cast<int16_t>(k);
+    any_move = true;
   }
   // 2. Merge: winners move (old cell -> PATH, new cell -> HEAD); losers stay.
-  for (int k = 0; k < n_; ++k) {
-    const int c = proposal_[k];
-    if (c < 0 || claim_[c] != k) continue;
-    SetCell(pos_[k], ConnectorPathValue(k));
-    SetCell(c, ConnectorHeadValue(k));
-    pos_[k] = c;
+  if (any_move) {
+    for (int k = 0; k < n; ++k) {
+      const int c = proposal[k];
+      if (c < 0) continue;
+      if (claim[c] == k) {
+        const int old = pos[k];
+        grid[old] = static_cast<uint8_t>(ConnectorPathValue(k));
+        block[old] = -1.f;  // trail
+        grid[c] = static_cast<uint8_t>(ConnectorHeadValue(k));
+        block[c] = 1.f;         // head
+        target_plane[c] = 0.f;  // an entered own target vanishes
+        pos[k] = c;
+      }
+    }
+    for (int k = 0; k < n; ++k) {
+      if (proposal[k] >= 0) claim[proposal[k]] = -1;
+    }
   }
-  for (int k = 0; k < n_; ++k) {
-    if (proposal_[k] >= 0) claim_[proposal_[k]] = -1;
-    connected_after_[k] = connected(k);
-  }
+  for (int k = 0; k < n; ++k) after[k] = pos[k] == target[k];
   // 3. DenseRewardFn; the team reward is the mean (spec §8 c).
   ConnectorDenseReward(config_, connected_before_, connected_after_, rewards);
   float sum = 0.f;
   for (int k = 0; k < n_; ++k) sum += rewards[k];
   result->team_reward = sum / static_cast<float>(n_);
   // 4.-6. Masks, done flags, step count, episode end.
-  RefreshMasksAndDone();
+  RefreshMasksAndDone(/*keep_done=*/true);
   ++step_count_;
   bool all_done = true;
   for (int k = 0; k < n_; ++k) all_done &= done_[k] != 0;
@@ -417,32 +466,43 @@ void ConnectorEnv::WriteObservations(absl::Span<float> out) const {
   const int dim = spec_.obs_dim;
   const int plane = win_ * win_;
   const float inv_area = 1.f / static_cast<float>(g_ * g_);  // quirk: G², not G
-  for (int k = 0; k < n_; ++k) {
+  const float* block = block_f_.data();
+  const float* target_plane = target_f_.data();
+  const int* pos = pos_.data();
+  const int* target = target_.data();
+  const int n = n_, pw = pw_, pad = pad_, fov = fov_, win = win_;
+  for (int k = 0; k < n; ++k) {
     float* row = out.data() + static_cast<size_t>(k) * dim;
-    const int head = pos_[k];
-    const int hr = head / pw_ - pad_, hc = head % pw_ - pad_;
+    const int head = pos[k];
+    const int hr = head / pw - pad, hc = head % pw - pad;
     row[0] = static_cast<float>(hr) * inv_area;
     row[1] = static_cast<float>(hc) * inv_area;
-    const bool is_connected = head == target_[k];
+    const bool is_connected = head == target[k];
     int tr = 0, tc = 0;
     if (!is_connected) {
-      tr = target_[k] / pw_ - pad_;
-      tc = target_[k] % pw_ - pad_;
+      tr = target[k] / pw - pad;
+      tc = target[k] % pw - pad;
     }
     row[2] = static_cast<float>(tr) * inv_area;
     row[3] = static_cast<float>(tc) * inv_area;
     float* blockers = row + 4;
     float* targets = blockers + plane;
-    const int origin = head - fov_ * pw_ - fov_;
-    for (int dr = 0; dr < win_; ++dr) {
-      const int src = origin + dr * pw_;
-      std::memcpy(blockers + dr * win_, &block_f_[src], sizeof(float) * win_);
-      std::memcpy(targets + dr * win_, &target_f_[src], sizeof(float) * win_);
+    const int origin = head - fov * pw - fov;
+    if (win == 5) {  // fov 2, every paper task: fixed-size copies
+      CopyWindow<5>(block + origin, pw, blockers);
+      CopyWindow<5>(target_plane + origin, pw, targets);
+    } else {
+      for (int dr = 0; dr < win; ++dr) {
+        const int src = origin + dr * pw;
+        std::memcpy(blockers + dr * win, block + src, sizeof(float) * win);
+        std::memcpy(targets + dr * win, target_plane + src,
+                    sizeof(float) * win);
+      }
     }
     if (!is_connected) {
       const int dr = tr - hr, dc = tc - hc;
-      if (dr >= -fov_ && dr <= fov_ && dc >= -fov_ && dc <= fov_) {
-        targets[(dr + fov_) * win_ + (dc + fov_)] = 1.f;
+      if (dr >= -fov && dr <= fov && dc >= -fov && dc <= fov) {
+        targets[(dr + fov) * win + (dc + fov)] = 1.f;
       }
     }
   }

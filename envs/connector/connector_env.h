@@ -179,11 +179,12 @@ class ConnectorEnv : public Env {
  private:
   ConnectorEnv() = default;
   void Configure(const ConnectorConfig& config);  // sizes every buffer
-  void ClearGrid();
+  void ClearGrid(bool planes = true);             // empties the interior
   void SetCell(int index, uint8_t value);  // keeps the float planes in sync
   void Generate();                         // RandomWalkGenerator (§3.5)
   bool GenerateOnce();
-  void RefreshMasksAndDone();
+  // keep_done: skip agents already done (valid within an episode).
+  void RefreshMasksAndDone(bool keep_done = false);
 
   ConnectorConfig config_;
   EnvSpec spec_;
