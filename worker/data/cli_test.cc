@@ -30,7 +30,7 @@ struct Result {
   std::string out;  // stdout + stderr
 };
 
-Result Run(const std::string& args) {
+Result RunMtdata(const std::string& args) {
   const char* bin = std::getenv("MTMARL_BINARY_DIR");
   const std::string exe =
       absl::StrCat(bin != nullptr ? bin : ".", "/bin/mtdata");
@@ -58,7 +58,7 @@ class CliTest : public ::testing::Test {
 
 TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
   const std::string out = tmp_ + "/lbf8";
-  Result c = Run(absl::StrCat(
+  Result c = RunMtdata(absl::StrCat(
       "collect lbf/8x8-2p-2f --rollouts 3 --seed 1 --out ", out,
       " --episodes-per-rollout 4 --reference-episodes 8 --threads 2 "
       "--quiet"));
@@ -67,7 +67,7 @@ TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
   EXPECT_TRUE(Exists(out + "/manifest.json"));
   EXPECT_FALSE(Exists(out + ".partial"));
 
-  Result s = Run(absl::StrCat("stats ", out, " --format json"));
+  Result s = RunMtdata(absl::StrCat("stats ", out, " --format json"));
   ASSERT_EQ(s.rc, 0) << s.out;
   const nlohmann::json j = nlohmann::json::parse(s.out);
   EXPECT_EQ(j["task"], "lbf/8x8-2p-2f");
@@ -75,21 +75,21 @@ TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
   EXPECT_EQ(j["subsets"]["low"]["episodes"], 8);
   EXPECT_EQ(j["subsets"]["high"]["episodes"], 4);
   EXPECT_EQ(j["checkpoints"].size(), 3u);
-  Result t = Run(absl::StrCat("stats ", out));
+  Result t = RunMtdata(absl::StrCat("stats ", out));
   ASSERT_EQ(t.rc, 0) << t.out;
   EXPECT_THAT(t.out, HasSubstr("reference return (expert)"));
 
-  Result v = Run(absl::StrCat("verify ", out));
+  Result v = RunMtdata(absl::StrCat("verify ", out));
   EXPECT_EQ(v.rc, 0) << v.out;
   EXPECT_THAT(v.out, HasSubstr("chunks OK"));
 
-  Result p = Run(absl::StrCat("sample ", out,
+  Result p = RunMtdata(absl::StrCat("sample ", out,
                               " --batch-size 16 --seq-len 10 --batches 2"));
   ASSERT_EQ(p.rc, 0) << p.out;
   EXPECT_THAT(p.out, HasSubstr("B=16, T=10"));
   EXPECT_THAT(p.out, HasSubstr("lbf/8x8-2p-2f:16"));
 
-  Result q = Run(absl::StrCat("sample ", out, " --quality medium"));
+  Result q = RunMtdata(absl::StrCat("sample ", out, " --quality medium"));
   EXPECT_NE(q.rc, 0);
   EXPECT_THAT(q.out, HasSubstr("unknown quality filter 'medium'"));
 
@@ -101,48 +101,48 @@ TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
     f.seekp(9);
     f.put('\x01');
   }
-  Result bad = Run(absl::StrCat("verify ", out));
+  Result bad = RunMtdata(absl::StrCat("verify ", out));
   EXPECT_EQ(bad.rc, 1);
   EXPECT_THAT(bad.out, HasSubstr("DATA_LOSS"));
   EXPECT_THAT(bad.out, HasSubstr(chunk));
-  Result bad_stats = Run(absl::StrCat("stats ", out));
+  Result bad_stats = RunMtdata(absl::StrCat("stats ", out));
   EXPECT_EQ(bad_stats.rc, 1);
 }
 
 TEST_F(CliTest, BadInputExitsNonZeroAndWritesNothing) {
   const std::string out = tmp_ + "/x";
-  Result unknown = Run(
+  Result unknown = RunMtdata(
       absl::StrCat("collect lbf/9x9-nope --rollouts 2 --seed 1 --out ", out));
   EXPECT_EQ(unknown.rc, 1);
   EXPECT_THAT(unknown.out, HasSubstr("lbf/9x9-nope"));
   EXPECT_FALSE(Exists(out));
   EXPECT_FALSE(Exists(out + ".partial"));
 
-  Result zero = Run(
+  Result zero = RunMtdata(
       absl::StrCat("collect lbf/8x8-2p-2f --rollouts 0 --seed 1 --out ", out));
   EXPECT_EQ(zero.rc, 1);
   EXPECT_THAT(zero.out, HasSubstr("rollouts"));
   EXPECT_FALSE(Exists(out));
 
   Result comp =
-      Run(absl::StrCat("collect lbf/8x8-2p-2f --rollouts 1 --seed 1 --out ",
+      RunMtdata(absl::StrCat("collect lbf/8x8-2p-2f --rollouts 1 --seed 1 --out ",
                        out, " --compressor lz4"));
   EXPECT_EQ(comp.rc, 1);
   EXPECT_THAT(comp.out, HasSubstr("unknown compressor"));
   EXPECT_FALSE(Exists(out));
 
-  Result missing = Run(absl::StrCat("stats ", tmp_, "/nothing"));
+  Result missing = RunMtdata(absl::StrCat("stats ", tmp_, "/nothing"));
   EXPECT_EQ(missing.rc, 1);
   EXPECT_THAT(missing.out, HasSubstr("does not exist"));
 
-  Result foreign = Run(absl::StrCat("stats ", tmp_));
+  Result foreign = RunMtdata(absl::StrCat("stats ", tmp_));
   EXPECT_EQ(foreign.rc, 1);
   EXPECT_THAT(foreign.out, HasSubstr("not an mtmarl dataset"));
 
-  Result format = Run(absl::StrCat("stats ", tmp_, " --format xml"));
+  Result format = RunMtdata(absl::StrCat("stats ", tmp_, " --format xml"));
   EXPECT_NE(format.rc, 0);
 
-  Result usage = Run("collect");
+  Result usage = RunMtdata("collect");
   EXPECT_NE(usage.rc, 0);
 }
 
