@@ -40,9 +40,27 @@ class SmaxExpert : public Policy {
         engaged = s->alive(e) && Dist(*s, a, e) < s->sight_range(a);
       }
     }
-    if (living == 0 || !engaged) return;  // hold formation
+    if (living == 0) return;
     cx /= living;
     cy /= living;
+    const SmaxConfig& c = s->config();
+    const float dt = c.time_per_step;
+    const int ticks = c.world_steps_per_env_step;
+    const float step_len =
+        c.unit_types[0].speed * dt * static_cast<float>(ticks);
+    if (!engaged) {
+      // Hold formation; allies far from the centroid close up into a tight
+      // ball, so that more of them reach the first enemies together.
+      if (config_.gather_radius <= 0.f) return;
+      for (int a = 0; a < n; ++a) {
+        if (!s->alive(a)) continue;
+        const float vx = cx - s->x(a), vy = cy - s->y(a);
+        if (std::sqrt(vx * vx + vy * vy) < config_.gather_radius) continue;
+        const int dir = BestDirection(*s, a, vx, vy, step_len);
+        if (dir >= 0) actions[a] = dir;
+      }
+      return;
+    }
 
     // Team target: lowest (health, distance to the centroid).
     int target = -1;
@@ -59,11 +77,6 @@ class SmaxExpert : public Policy {
     }
     if (target < 0) return;
 
-    const SmaxConfig& c = s->config();
-    const float dt = c.time_per_step;
-    const int ticks = c.world_steps_per_env_step;
-    const float step_len =
-        c.unit_types[0].speed * dt * static_cast<float>(ticks);
     // An ally fires during this step iff its cooldown reaches 0 within it.
     const float fire_window = dt * static_cast<float>(ticks - 1);
     for (int e = 0; e < n + m; ++e) planned_[e] = 0.f;

@@ -2,7 +2,9 @@
 //
 // The scripted SMAX expert of spec envs.md §5.4, "hold, then focus fire": a
 // centralised oracle over SmaxEnv's state (it downcasts the Env).
-//   1. Hold (stop) until some enemy is within sight of some living ally.
+//   1. Hold until some enemy is within sight of some living ally; while
+//      holding, allies further than gather_radius from the allies' centroid
+//      step toward it (a tight ball engages with more shooters at once).
 //   2. Team target: the living enemy with the lowest (health, distance to the
 //      allies' centroid).
 //   3. Per ally: attack the team target if it is in range; else attack the
@@ -32,6 +34,8 @@
 namespace mtmarl::envs {
 
 struct SmaxExpertConfig {
+  float gather_radius = 1.f;    // hold phase: close up to within this of the
+                                // centroid (0 = plain stop)
   bool retreat_hurt = true;     // refinement: hurt, targeted allies step back
   float retreat_health = 27.f;  // "hurt" = health <= this (3 marine shots)
   float wall_margin = 2.f;      // never move to within this of the border

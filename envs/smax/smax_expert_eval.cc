@@ -4,8 +4,8 @@
 //
 //   smax_expert_eval [--episodes 320] [--seed 1] [--task 10m_vs_11m]
 //                    [--no-retreat] [--no-advance] [--wall-margin 2]
-//                    [--retreat-health 27] [--no-allocate] [--head]
-//                    [--render]
+//                    [--retreat-health 27] [--no-allocate]
+//                    [--gather-radius 1] [--head] [--render]
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -107,6 +107,8 @@ int Main(int argc, char** argv) {
       ec.retreat_health = std::atof(next());
     } else if (arg == "--no-allocate") {
       ec.allocate = false;
+    } else if (arg == "--gather-radius") {
+      ec.gather_radius = std::atof(next());
     } else if (arg == "--render") {
       render = true;
     } else if (arg == "--head") {
@@ -117,7 +119,8 @@ int Main(int argc, char** argv) {
           "unknown argument '%s'\nusage: smax_expert_eval [--episodes N] "
           "[--seed S] "
           "[--task SCENARIO] [--no-retreat] [--no-advance] [--wall-margin X] "
-          "[--retreat-health H] [--no-allocate] [--head] [--render]\n",
+          "[--retreat-health H] [--no-allocate] [--gather-radius R] [--head] "
+          "[--render]\n",
           arg.c_str());
       return 2;
     }

@@ -144,16 +144,16 @@ TEST(SmaxExpert, WinsMostSymmetricBattles) {
   for (const char* name : {"3m", "5m", "10m"}) {
     auto expert = Find(name).make_expert();
     const Score e = Play(Find(name), expert.get(), 40);
-    EXPECT_GE(e.win_rate, 0.4) << name;
-    EXPECT_GE(e.mean_return, 1.2) << name;
+    EXPECT_GE(e.win_rate, 0.7) << name;
+    EXPECT_GE(e.mean_return, 1.6) << name;
   }
 }
 
 TEST(SmaxExpert, WinsSomeOutnumberedBattles) {
   auto expert = Find("10m_vs_11m").make_expert();
   const Score e = Play(Find("10m_vs_11m"), expert.get(), 40);
-  EXPECT_GE(e.win_rate, 0.1);
-  EXPECT_GE(e.mean_return, 0.9);
+  EXPECT_GE(e.win_rate, 0.3);
+  EXPECT_GE(e.mean_return, 1.2);
 }
 
 TEST(SmaxExpert, Deterministic) {
@@ -162,16 +162,63 @@ TEST(SmaxExpert, Deterministic) {
   EXPECT_EQ(Play(t, a.get(), 8).returns, Play(t, b.get(), 8).returns);
 }
 
+// Any other Env: the expert cannot read it and answers stop (always legal).
+class NotSmax : public Env {
+ public:
+  NotSmax() {
+    spec_.num_agents = 2;
+    spec_.num_actions = 6;
+  }
+  const EnvSpec& spec() const override { return spec_; }
+  void Seed(uint64_t, uint64_t) override {}
+  void Reset() override {}
+  void Step(absl::Span<const int32_t>, absl::Span<float>,
+            StepResult*) override {}
+  void WriteObservations(absl::Span<float>) const override {}
+  void WriteActionMasks(absl::Span<uint8_t>) const override {}
+  int step_count() const override { return 0; }
+  EpisodeInfo episode_info() const override { return {}; }
+  nlohmann::json ToJson() const override { return {}; }
+  absl::Status FromJson(const nlohmann::json&) override {
+    return absl::OkStatus();
+  }
+  std::string Render() const override { return ""; }
+  std::unique_ptr<Env> Clone() const override {
+    return std::make_unique<NotSmax>();
+  }
+
+ private:
+  EnvSpec spec_;
+};
+
 TEST(SmaxExpert, StopsWhenNotSmax) {
-  // A policy given a non-SMAX env must still return legal (stop) actions;
-  // here a SMAX env stands in and the expert sees nothing to fight yet.
-  const Task& t = Find("3m");
-  std::unique_ptr<Env> env = t.make_env(1, 1);
-  auto expert = t.make_expert();
+  NotSmax env;
+  auto expert = MakeSmaxExpert();
   Rng rng(1, 1);
-  std::vector<int32_t> act(3, -1);
-  expert->Act(*env, rng, absl::MakeSpan(act));  // teams 16 apart: hold
+  std::vector<int32_t> act(2, -1);
+  expert->Act(env, rng, absl::MakeSpan(act));
   EXPECT_THAT(act, ::testing::Each(kSmaxStopAction));
+}
+
+TEST(SmaxExpert, HoldsAndGathersBeforeContact) {
+  // Teams start 16 apart (beyond sight 9): no ally attacks or advances; an
+  // ally only moves toward the allies' centroid.
+  const Task& t = Find("10m");
+  for (uint64_t seed = 0; seed < 5; ++seed) {
+    std::unique_ptr<Env> env = t.make_env(seed, 0);
+    const auto& s = static_cast<const SmaxEnv&>(*env);
+    auto expert = t.make_expert();
+    Rng rng(1, 1);
+    std::vector<int32_t> act(10);
+    expert->Act(*env, rng, absl::MakeSpan(act));
+    float cx = 0.f;
+    for (int a = 0; a < 10; ++a) cx += s.x(a) / 10.f;
+    for (int a = 0; a < 10; ++a) {
+      EXPECT_LE(act[a], kSmaxStopAction);
+      if (act[a] == 1) EXPECT_LT(s.x(a), cx);  // +x only from the west side
+      if (act[a] == 3) EXPECT_GT(s.x(a), cx);
+    }
+  }
 }
 
 }  // namespace
