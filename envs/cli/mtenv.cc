@@ -1,0 +1,603 @@
+// mtenv: command-line access to every registered environment task.
+//
+//   mtenv list [--env E] [--split train|test] [--format table|json]
+//   mtenv describe TASK
+//   mtenv reset TASK --seed S [--instance I]
+//   mtenv step SCENARIO.json --actions "a0,a1,...;a0,a1,..."
+//   mtenv rollout TASK --policy expert|random|quality=Q --episodes N --seed S
+//   [--threads K] mtenv render SCENARIO.json mtenv render TASK --policy P
+//   --seed S [--gif out.gif] [--max-steps M] mtenv expert-table [--episodes
+//   320] [--env E] [--seed S] [--threads K]
+//
+// Errors (unknown task, unknown field, malformed JSON, illegal action, bad
+// flags) print one line "mtenv: error: ..." on stderr and exit with status 2.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "CLI/CLI.hpp"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "envs/cli/gif_writer.h"
+#include "envs/common/file_util.h"
+#include "envs/common/progress.h"
+#include "envs/common/rng.h"
+#include "envs/common/status_macros.h"
+#include "envs/core/canvas.h"
+#include "envs/core/json_util.h"
+#include "envs/registry/registry.h"
+
+namespace mtmarl::envs {
+namespace {
+
+using nlohmann::json;
+
+constexpr int kUsageError = 2;
+
+// ------------------------------------------------------------- helpers
+
+json SpecJson(const EnvSpec& spec) {
+  json blocks = json::array();
+  for (const ObsBlock& b : spec.blocks) {
+    blocks.push_back({{"name", b.name},
+                      {"count", b.count},
+                      {"width", b.width},
+                      {"pad", b.pad}});
+  }
+  return {{"family", spec.family},         {"num_agents", spec.num_agents},
+          {"obs_dim", spec.obs_dim},       {"num_actions", spec.num_actions},
+          {"time_limit", spec.time_limit}, {"blocks", blocks}};
+}
+
+json TaskJson(const Task& t) {
+  json descriptor = json::object();
+  for (const auto& [k, v] : t.descriptor) descriptor[k] = v;
+  return {{"name", t.name},
+          {"family", t.family},
+          {"scenario", t.scenario},
+          {"split", SplitName(t.split)},
+          {"config", t.config},
+          {"spec", SpecJson(t.spec)},
+          {"descriptor", descriptor},
+          {"value_support", {t.value_min, t.value_max}}};
+}
+
+absl::StatusOr<json> ReadJsonFile(const std::string& path) {
+  std::string text;
+  if (path == "-") {
+    std::stringstream ss;
+    ss << std::cin.rdbuf();
+    text = ss.str();
+  } else {
+    auto content = ReadFile(path);
+    if (!content.ok()) {
+      return absl::NotFoundError(
+          absl::StrCat("cannot read scenario file '", path,
+                       "': ", content.status().message()));
+    }
+    text = *std::move(content);
+  }
+  return json_util::Parse(text, absl::StrCat("'", path, "'"));
+}
+
+// Builds an env holding the scenario: its "task" (if given) or the first task
+// of its family supplies the env type; FromJson supplies config and state.
+absl::StatusOr<std::unique_ptr<Env>> EnvFromScenario(const json& scenario,
+                                                     const Task** task) {
+  if (!scenario.is_object()) {
+    return absl::InvalidArgumentError("scenario: expected a JSON object");
+  }
+  std::string family, task_name;
+  RETURN_IF_ERROR(json_util::GetString(scenario, "", "family", &family));
+  RETURN_IF_ERROR(json_util::OptString(scenario, "", "task", &task_name));
+  const Task* t = nullptr;
+  if (!task_name.empty()) {
+    ASSIGN_OR_RETURN(t, FindTask(task_name));
+    if (t->family != family) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("field 'task': task ", task_name, " is not of family '",
+                       family, "'"));
+    }
+  } else {
+    std::vector<const Task*> tasks = TasksOf(family);
+    if (tasks.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("field 'family': unknown or unbuilt family '", family,
+                       "' (known: ", absl::StrJoin(Families(), ", "), ")"));
+    }
+    t = tasks[0];
+  }
+  std::unique_ptr<Env> env = t->make_env(0, 0);
+  RETURN_IF_ERROR(env->FromJson(scenario));
+  *task = t;
+  return env;
+}
+
+std::string MaskString(const uint8_t* m, int n) {
+  std::vector<int> v(m, m + n);
+  return absl::StrJoin(v, ",");
+}
+
+// Parses "a0,a1;a0,a1" into steps of actions.
+absl::StatusOr<std::vector<std::vector<int32_t>>> ParseActions(
+    const std::string& text, int num_agents) {
+  std::vector<std::vector<int32_t>> steps;
+  int k = 0;
+  for (absl::string_view group :
+       absl::StrSplit(text, ';', absl::SkipWhitespace())) {
+    ++k;
+    std::vector<int32_t> actions;
+    for (absl::string_view tok : absl::StrSplit(group, ',')) {
+      int32_t a = 0;
+      if (!absl::SimpleAtoi(tok, &a)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("--actions: step ", k, ": '", std::string(tok),
+                         "' is not an integer action"));
+      }
+      actions.push_back(a);
+    }
+    if (static_cast<int>(actions.size()) != num_agents) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--actions: step ", k, " has ", actions.size(),
+                       " actions, the scenario has ", num_agents, " agents"));
+    }
+    steps.push_back(std::move(actions));
+  }
+  if (steps.empty()) {
+    return absl::InvalidArgumentError(
+        "--actions: no steps given (expected \"a0,a1,...;a0,a1,...\")");
+  }
+  return steps;
+}
+
+struct EpisodeStats {
+  double ret = 0.0;
+  int length = 0;
+  EpisodeInfo info;
+};
+
+// Runs one episode of `task` (env instance `episode`, policy Rng (seed,
+// episode)), so results do not depend on how episodes are spread on threads.
+EpisodeStats RunEpisode(const Task& task, Policy& policy, uint64_t seed,
+                        uint64_t episode, std::vector<Canvas>* frames,
+                        std::string* ascii, int max_steps) {
+  std::unique_ptr<Env> env = task.make_env(seed, episode);
+  Rng rng(seed, episode + (uint64_t{1} << 40));
+  const int n = env->spec().num_agents;
+  std::vector<int32_t> actions(n);
+  std::vector<float> rewards(n);
+  policy.Reset(*env);
+  EpisodeStats stats;
+  auto snapshot = [&]() {
+    if (frames != nullptr) {
+      Canvas c;
+      if (!env->DrawFrame(&c)) DrawTextFrame(env->Render(), 10, &c);
+      frames->push_back(std::move(c));
+    }
+    if (ascii != nullptr) absl::StrAppend(ascii, env->Render(), "\n");
+  };
+  snapshot();
+  StepResult r;
+  do {
+    policy.Act(*env, rng, absl::MakeSpan(actions));
+    env->Step(actions, absl::MakeSpan(rewards), &r);
+    stats.ret += r.team_reward;
+    ++stats.length;
+    snapshot();
+  } while (!r.terminated && !r.truncated &&
+           (max_steps <= 0 || stats.length < max_steps));
+  stats.info = env->episode_info();
+  return stats;
+}
+
+struct Summary {
+  double mean = 0, std = 0, min = 0, max = 0;
+};
+
+Summary Summarise(const std::vector<double>& v) {
+  Summary s;
+  if (v.empty()) return s;
+  s.min = *std::min_element(v.begin(), v.end());
+  s.max = *std::max_element(v.begin(), v.end());
+  for (double x : v) s.mean += x;
+  s.mean /= v.size();
+  for (double x : v) s.std += (x - s.mean) * (x - s.mean);
+  s.std = v.size() > 1 ? std::sqrt(s.std / (v.size() - 1)) : 0.0;
+  return s;
+}
+
+// Runs `episodes` episodes on `threads` threads; each thread owns a policy.
+absl::StatusOr<std::vector<EpisodeStats>> RunEpisodes(
+    const Task& task, const std::string& policy_spec, int episodes,
+    uint64_t seed, int threads, Progress* progress) {
+  std::vector<std::unique_ptr<Policy>> policies;
+  for (int k = 0; k < threads; ++k) {
+    ASSIGN_OR_RETURN(std::unique_ptr<Policy> p,
+                     MakePolicyFromSpec(task, policy_spec));
+    policies.push_back(std::move(p));
+  }
+  std::vector<EpisodeStats> stats(episodes);
+  auto work = [&](int k) {
+    for (int e = k; e < episodes; e += threads) {
+      stats[e] = RunEpisode(task, *policies[k], seed, e, nullptr, nullptr, 0);
+      if (progress != nullptr) progress->Add(1);
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int k = 1; k < threads; ++k) pool.emplace_back(work, k);
+  work(0);
+  for (std::thread& t : pool) t.join();
+  return stats;
+}
+
+bool IsFile(const std::string& path) {
+  std::ifstream f(path);
+  return f.good();
+}
+
+// ------------------------------------------------------------ commands
+
+absl::Status CmdList(const std::string& env_filter,
+                     const std::string& split_filter,
+                     const std::string& format) {
+  if (!env_filter.empty() && std::find(Families().begin(), Families().end(),
+                                       env_filter) == Families().end()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--env: unknown family '", env_filter,
+                     "' (known: ", absl::StrJoin(Families(), ", "), ")"));
+  }
+  std::vector<const Task*> tasks;
+  for (const Task& t : AllTasks()) {
+    if (!env_filter.empty() && t.family != env_filter) continue;
+    if (!split_filter.empty() && split_filter != SplitName(t.split)) continue;
+    tasks.push_back(&t);
+  }
+  if (format == "json") {
+    json out = json::array();
+    for (const Task* t : tasks) out.push_back(TaskJson(*t));
+    std::cout << out.dump() << "\n";
+    return absl::OkStatus();
+  }
+  std::cout << absl::StrFormat("%-28s %-5s %6s %7s %7s %6s  %s\n", "task",
+                               "split", "agents", "obs_dim", "actions", "limit",
+                               "descriptor");
+  for (const Task* t : tasks) {
+    std::vector<std::string> d;
+    for (const auto& [k, v] : t->descriptor)
+      d.push_back(absl::StrCat(k, "=", v));
+    std::cout << absl::StrFormat("%-28s %-5s %6d %7d %7d %6d  %s\n", t->name,
+                                 SplitName(t->split), t->spec.num_agents,
+                                 t->spec.obs_dim, t->spec.num_actions,
+                                 t->spec.time_limit, absl::StrJoin(d, " "));
+  }
+  std::cout << tasks.size() << " tasks\n";
+  return absl::OkStatus();
+}
+
+absl::Status CmdDescribe(const std::string& name) {
+  ASSIGN_OR_RETURN(const Task* t, FindTask(name));
+  std::cout << TaskJson(*t).dump(2) << "\n";
+  return absl::OkStatus();
+}
+
+absl::Status CmdReset(const std::string& name, uint64_t seed,
+                      uint64_t instance) {
+  ASSIGN_OR_RETURN(const Task* t, FindTask(name));
+  std::unique_ptr<Env> env = t->make_env(seed, instance);
+  std::cout << env->ToJson().dump() << "\n";
+  return absl::OkStatus();
+}
+
+absl::Status CmdStep(const std::string& path, const std::string& actions_text) {
+  ASSIGN_OR_RETURN(json scenario, ReadJsonFile(path));
+  const Task* task = nullptr;
+  ASSIGN_OR_RETURN(std::unique_ptr<Env> env, EnvFromScenario(scenario, &task));
+  const EnvSpec& spec = env->spec();
+  ASSIGN_OR_RETURN(auto steps, ParseActions(actions_text, spec.num_agents));
+  const int n = spec.num_agents, a_count = spec.num_actions;
+  std::vector<float> obs(static_cast<size_t>(n) * spec.obs_dim), rewards(n);
+  std::vector<uint8_t> masks(static_cast<size_t>(n) * a_count);
+  std::string out;  // printed only if every step is valid (no partial output)
+  for (size_t k = 0; k < steps.size(); ++k) {
+    env->WriteActionMasks(absl::MakeSpan(masks));
+    for (int i = 0; i < n; ++i) {
+      const int32_t a = steps[k][i];
+      const uint8_t* m = &masks[static_cast<size_t>(i) * a_count];
+      if (a < 0 || a >= a_count || !m[a]) {
+        std::vector<int> legal;
+        for (int b = 0; b < a_count; ++b) {
+          if (m[b]) legal.push_back(b);
+        }
+        return absl::InvalidArgumentError(
+            absl::StrCat("step ", k + 1, ": action ", a, " of agent ", i,
+                         " is illegal (mask ", MaskString(m, a_count),
+                         "; legal actions ", absl::StrJoin(legal, ","), ")"));
+      }
+    }
+    StepResult r;
+    env->Step(steps[k], absl::MakeSpan(rewards), &r);
+    env->WriteObservations(absl::MakeSpan(obs));
+    env->WriteActionMasks(absl::MakeSpan(masks));
+    json o = json::array(), m = json::array();
+    for (int i = 0; i < n; ++i) {
+      o.push_back(std::vector<float>(obs.begin() + i * spec.obs_dim,
+                                     obs.begin() + (i + 1) * spec.obs_dim));
+      m.push_back(std::vector<int>(masks.begin() + i * a_count,
+                                   masks.begin() + (i + 1) * a_count));
+    }
+    json line = {{"step", env->step_count()},  {"scenario", env->ToJson()},
+                 {"observations", o},          {"masks", m},
+                 {"rewards", rewards},         {"team_reward", r.team_reward},
+                 {"terminated", r.terminated}, {"truncated", r.truncated}};
+    absl::StrAppend(&out, line.dump(), "\n");
+  }
+  std::cout << out;
+  return absl::OkStatus();
+}
+
+absl::Status CmdRollout(const std::string& name, const std::string& policy,
+                        int episodes, uint64_t seed, int threads,
+                        const std::string& format) {
+  ASSIGN_OR_RETURN(const Task* t, FindTask(name));
+  if (episodes < 1)
+    return absl::InvalidArgumentError("--episodes must be >= 1");
+  if (threads < 1) return absl::InvalidArgumentError("--threads must be >= 1");
+  threads = std::min(threads, episodes);
+  Progress progress(absl::StrCat("rollout ", t->name), episodes, "episodes",
+                    isatty(STDERR_FILENO) != 0);
+  ASSIGN_OR_RETURN(auto stats,
+                   RunEpisodes(*t, policy, episodes, seed, threads, &progress));
+  progress.Finish();
+  std::vector<double> rets, lens, eaten, deliveries, connections, wins;
+  for (const EpisodeStats& s : stats) {
+    rets.push_back(s.ret);
+    lens.push_back(s.length);
+    eaten.push_back(s.info.percent_eaten);
+    deliveries.push_back(s.info.deliveries);
+    connections.push_back(s.info.connections);
+    wins.push_back(s.info.won ? 1.0 : 0.0);
+  }
+  const Summary r = Summarise(rets), l = Summarise(lens);
+  json info = {{"percent_eaten", Summarise(eaten).mean},
+               {"deliveries", Summarise(deliveries).mean},
+               {"connections", Summarise(connections).mean},
+               {"win_rate", Summarise(wins).mean}};
+  if (format == "json") {
+    std::cout << json{{"task", t->name},
+                      {"policy", policy},
+                      {"episodes", episodes},
+                      {"seed", seed},
+                      {"return",
+                       {{"mean", r.mean},
+                        {"std", r.std},
+                        {"min", r.min},
+                        {"max", r.max}}},
+                      {"length",
+                       {{"mean", l.mean},
+                        {"std", l.std},
+                        {"min", l.min},
+                        {"max", l.max}}},
+                      {"episode_info_mean", info}}
+                     .dump()
+              << "\n";
+    return absl::OkStatus();
+  }
+  std::cout << absl::StrFormat("task %s  policy %s  episodes %d  seed %d\n",
+                               t->name, policy, episodes, seed);
+  std::cout << absl::StrFormat("%-8s %10s %10s %10s %10s\n", "", "mean", "std",
+                               "min", "max");
+  std::cout << absl::StrFormat("%-8s %10.4f %10.4f %10.4f %10.4f\n", "return",
+                               r.mean, r.std, r.min, r.max);
+  std::cout << absl::StrFormat("%-8s %10.2f %10.2f %10.0f %10.0f\n", "length",
+                               l.mean, l.std, l.min, l.max);
+  std::cout << "episode info (means): " << info.dump() << "\n";
+  return absl::OkStatus();
+}
+
+absl::Status CmdRender(const std::string& target, const std::string& policy,
+                       uint64_t seed, const std::string& gif, int max_steps,
+                       int delay_cs) {
+  if (IsFile(target) || target == "-") {
+    ASSIGN_OR_RETURN(json scenario, ReadJsonFile(target));
+    const Task* task = nullptr;
+    ASSIGN_OR_RETURN(std::unique_ptr<Env> env,
+                     EnvFromScenario(scenario, &task));
+    if (!gif.empty()) {
+      Canvas c;
+      if (!env->DrawFrame(&c)) DrawTextFrame(env->Render(), 10, &c);
+      RETURN_IF_ERROR(WriteGif(gif, {c}, delay_cs));
+      std::cout << "wrote " << gif << " (1 frame)\n";
+      return absl::OkStatus();
+    }
+    std::cout << env->Render();
+    return absl::OkStatus();
+  }
+  absl::StatusOr<const Task*> t = FindTask(target);
+  if (!t.ok()) {
+    return absl::NotFoundError(absl::StrCat(
+        "'", target, "' is neither a readable scenario file nor a task: ",
+        t.status().message()));
+  }
+  ASSIGN_OR_RETURN(std::unique_ptr<Policy> p, MakePolicyFromSpec(**t, policy));
+  std::vector<Canvas> frames;
+  std::string ascii;
+  EpisodeStats s = RunEpisode(**t, *p, seed, 0, gif.empty() ? nullptr : &frames,
+                              gif.empty() ? &ascii : nullptr, max_steps);
+  if (!gif.empty()) {
+    RETURN_IF_ERROR(WriteGif(gif, frames, delay_cs));
+    std::cout << absl::StrFormat(
+        "wrote %s (%d frames, return %.4f, length %d)\n", gif,
+        static_cast<int>(frames.size()), s.ret, s.length);
+  } else {
+    std::cout << ascii
+              << absl::StrFormat("return %.4f, length %d\n", s.ret, s.length);
+  }
+  return absl::OkStatus();
+}
+
+absl::Status CmdExpertTable(int episodes, const std::string& env_filter,
+                            uint64_t seed, int threads) {
+  if (episodes < 1)
+    return absl::InvalidArgumentError("--episodes must be >= 1");
+  if (threads < 1) return absl::InvalidArgumentError("--threads must be >= 1");
+  std::vector<const Task*> tasks;
+  for (const Task& t : AllTasks()) {
+    if (env_filter.empty() || t.family == env_filter) tasks.push_back(&t);
+  }
+  if (tasks.empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--env: no tasks for '", env_filter, "'"));
+  }
+  Progress progress("expert-table",
+                    static_cast<int64_t>(tasks.size()) * episodes * 2,
+                    "episodes", isatty(STDERR_FILENO) != 0);
+  std::string out = absl::StrFormat(
+      "Expert and random returns, %d episodes per task and policy, seed %d "
+      "(`mtenv expert-table --episodes %d --seed %d`).\n\n",
+      episodes, seed, episodes, seed);
+  absl::StrAppend(
+      &out,
+      "| task | split | expert return (mean ± std) | random return (mean) |\n");
+  absl::StrAppend(&out, "|---|---|---|---|\n");
+  for (const Task* t : tasks) {
+    const int k = std::min(threads, episodes);
+    ASSIGN_OR_RETURN(auto e,
+                     RunEpisodes(*t, "expert", episodes, seed, k, &progress));
+    ASSIGN_OR_RETURN(auto r,
+                     RunEpisodes(*t, "random", episodes, seed, k, &progress));
+    std::vector<double> er, rr;
+    for (const auto& s : e) er.push_back(s.ret);
+    for (const auto& s : r) rr.push_back(s.ret);
+    const Summary es = Summarise(er), rs = Summarise(rr);
+    absl::StrAppendFormat(&out, "| %s | %s | %.3f ± %.3f | %.3f |\n", t->name,
+                          SplitName(t->split), es.mean, es.std, rs.mean);
+  }
+  progress.Finish();
+  std::cout << out;
+  return absl::OkStatus();
+}
+
+int Fail(const absl::Status& status) {
+  std::string msg(status.message());
+  std::replace(msg.begin(), msg.end(), '\n', ' ');
+  std::cerr << "mtenv: error: " << msg << "\n";
+  return kUsageError;
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app{
+      "mtenv: inspect, step, roll out and render the paper's environment "
+      "tasks"};
+  app.require_subcommand(1);
+  app.set_help_all_flag("--help-all", "Help for every subcommand");
+
+  std::string env_filter, split_filter, format = "table";
+  auto* list = app.add_subcommand("list", "List registered tasks");
+  list->add_option("--env", env_filter,
+                   "Only this family (lbf, rware, connector, smax)");
+  list->add_option("--split", split_filter, "Only this split")
+      ->check(CLI::IsMember({"train", "test"}));
+  list->add_option("--format", format, "table or json")
+      ->check(CLI::IsMember({"table", "json"}));
+
+  std::string task_name;
+  auto* describe = app.add_subcommand(
+      "describe", "Print a task's config, spec and descriptor");
+  describe->add_option("task", task_name, "Task name, e.g. lbf/8x8-2p-2f")
+      ->required();
+
+  uint64_t seed = 0, instance = 0;
+  auto* reset =
+      app.add_subcommand("reset", "Print the scenario JSON of a fresh episode");
+  reset->add_option("task", task_name, "Task name")->required();
+  reset->add_option("--seed", seed, "Env seed")->required();
+  reset->add_option("--instance", instance, "Env instance (RNG stream)");
+
+  std::string scenario_path, actions;
+  auto* step =
+      app.add_subcommand("step", "Step a scenario; one JSON line per step");
+  step->add_option("scenario", scenario_path,
+                   "Scenario JSON file ('-' = stdin)")
+      ->required();
+  step->add_option("--actions", actions,
+                   "Actions per step: \"a0,a1,...;a0,a1,...\"")
+      ->required();
+
+  std::string policy = "expert";
+  int episodes = 10, threads = 1;
+  auto* rollout =
+      app.add_subcommand("rollout", "Return/length statistics of a policy");
+  rollout->add_option("task", task_name, "Task name")->required();
+  rollout->add_option("--policy", policy, "expert | random | quality=Q");
+  rollout->add_option("--episodes", episodes, "Episodes");
+  rollout->add_option("--seed", seed, "Seed (episode e uses env instance e)");
+  rollout->add_option("--threads", threads,
+                      "Worker threads (results do not depend on it)");
+  rollout->add_option("--format", format, "table or json")
+      ->check(CLI::IsMember({"table", "json"}));
+
+  std::string target, gif;
+  int max_steps = 0, delay_cs = 20;
+  auto* render = app.add_subcommand(
+      "render", "ASCII render of a scenario, or a GIF of an episode");
+  render->add_option("target", target, "Scenario JSON file, or a task name")
+      ->required();
+  render->add_option("--policy", policy, "Policy for a task episode");
+  render->add_option("--seed", seed, "Seed for a task episode");
+  render->add_option("--gif", gif, "Write an animated GIF here");
+  render->add_option("--max-steps", max_steps,
+                     "Stop the episode after this many steps");
+  render->add_option("--delay", delay_cs, "GIF frame delay in 1/100 s");
+
+  int table_episodes = 320;
+  auto* table = app.add_subcommand("expert-table",
+                                   "Markdown table of expert/random returns");
+  table->add_option("--episodes", table_episodes,
+                    "Episodes per task and policy");
+  table->add_option("--env", env_filter, "Only this family");
+  table->add_option("--seed", seed, "Seed");
+  table->add_option("--threads", threads, "Worker threads");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return app.exit(e);  // --help
+    std::cerr << "mtenv: error: " << e.what() << " (see mtenv --help)\n";
+    return kUsageError;
+  }
+  absl::Status status;
+  try {
+    if (*list) status = CmdList(env_filter, split_filter, format);
+    if (*describe) status = CmdDescribe(task_name);
+    if (*reset) status = CmdReset(task_name, seed, instance);
+    if (*step) status = CmdStep(scenario_path, actions);
+    if (*rollout)
+      status = CmdRollout(task_name, policy, episodes, seed, threads, format);
+    if (*render)
+      status = CmdRender(target, policy, seed, gif, max_steps, delay_cs);
+    if (*table)
+      status = CmdExpertTable(table_episodes, env_filter, seed, threads);
+  } catch (const std::exception& e) {
+    status = absl::InternalError(e.what());
+  }
+  if (!status.ok()) return Fail(status);
+  return 0;
+}
+
+}  // namespace
+}  // namespace mtmarl::envs
+
+int main(int argc, char** argv) { return mtmarl::envs::Main(argc, argv); }
