@@ -6,8 +6,10 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <fstream>
 #include <functional>
 #include <new>
+#include <sstream>
 #include <vector>
 
 #include "envs/common/rng.h"
@@ -667,6 +669,26 @@ TEST(SmaxJson, HandWrittenMinimalScenario) {
   EXPECT_TRUE(r.terminated);
   EXPECT_TRUE(env->episode_info().won);
   EXPECT_FLOAT_EQ(env->health(0), 36.f);
+}
+
+TEST(SmaxJson, DocumentedExampleLoads) {
+  const char* root = std::getenv("MTMARL_SOURCE_DIR");
+  ASSERT_NE(root, nullptr);
+  std::ifstream f(std::string(root) + "/docs/scenario-json-smax.md");
+  ASSERT_TRUE(f.good()) << "docs/scenario-json-smax.md not found under "
+                        << root;
+  std::stringstream text;
+  text << f.rdbuf();
+  const std::string md = text.str();
+  const size_t a = md.find("```json\n");
+  ASSERT_NE(a, std::string::npos);
+  const size_t b = md.find("```", a + 8);
+  auto env = Make(Marines(3, 3));
+  ASSERT_THAT(env->FromJson(nlohmann::json::parse(md.substr(a + 8, b - a - 8))),
+              IsOk());
+  EXPECT_EQ(env->num_allies(), 2);
+  EXPECT_EQ(env->step_count(), 12);
+  EXPECT_EQ(env->enemy_sticky_target(0), 1);
 }
 
 TEST(SmaxRender, ShowsUnits) {
