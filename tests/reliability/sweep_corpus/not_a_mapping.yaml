@@ -1,0 +1,4 @@
+# expect: mapping
+- just
+- a
+- list

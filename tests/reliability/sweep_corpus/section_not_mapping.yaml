@@ -1,0 +1,7 @@
+# expect: must be a mapping
+name: corpus
+env: lbf
+algorithms: [bc]
+seeds: [0]
+train_tasks: [8x8-2p-2f]
+model: 64

@@ -1,0 +1,4 @@
+# expect: 
+name: x
+env: [lbf
+algorithms: [bc]

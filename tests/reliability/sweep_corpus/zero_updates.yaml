@@ -1,0 +1,12 @@
+# expect: updates
+name: corpus
+env: lbf
+algorithms: [oryx, bc]
+seeds: [0, 1]
+train_tasks:
+  pool: [8x8-2p-2f, 10x10-3p-3f]
+  counts: [1, 2]
+dataset: {rollouts: 12, quality: all}
+model: {embed_dim: 32, heads: 4, blocks: 1}
+train: {updates: 0}
+eval: {episodes: 64, checkpoint: best, on: [train, test]}
