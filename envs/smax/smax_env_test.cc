@@ -672,9 +672,16 @@ TEST(SmaxJson, HandWrittenMinimalScenario) {
 }
 
 TEST(SmaxJson, DocumentedExampleLoads) {
-  const char* root = std::getenv("MTMARL_SOURCE_DIR");
-  ASSERT_NE(root, nullptr);
-  std::ifstream f(std::string(root) + "/docs/scenario-json-smax.md");
+  // ctest sets MTMARL_SOURCE_DIR; when run by hand, fall back to this file's
+  // location (<root>/envs/smax/smax_env_test.cc).
+  std::string root;
+  if (const char* env_root = std::getenv("MTMARL_SOURCE_DIR")) {
+    root = env_root;
+  } else {
+    root = __FILE__;
+    root = root.substr(0, root.rfind("/envs/smax/"));
+  }
+  std::ifstream f(root + "/docs/scenario-json-smax.md");
   ASSERT_TRUE(f.good()) << "docs/scenario-json-smax.md not found under "
                         << root;
   std::stringstream text;
