@@ -1,0 +1,4 @@
+# mtcoord: the coordinator binary.
+find_package(CLI11 CONFIG REQUIRED)
+mtmarl_cc_binary(NAME mtcoord SRCS mtcoord_main.cc
+  DEPS mtmarl_coord_service CLI11::CLI11 yaml-cpp)

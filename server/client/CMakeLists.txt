@@ -1,0 +1,5 @@
+# mtmarl_coord_client: the C++ client of mtcoord (mtctl, mtworker).
+mtmarl_cc_library(NAME mtmarl_coord_client
+  SRCS coord_client.cc
+  HDRS coord_client.h
+  DEPS mtmarl_common mtmarl_proto mtmarl_digest absl::status absl::statusor absl::strings)
