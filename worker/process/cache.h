@@ -1,0 +1,52 @@
+// File: worker/process/cache.h
+//
+// The worker's local content-addressed cache of artifacts under
+// <cache_dir>: blobs/<hex> (verified by sha256 on download) and
+// unpacked/<hex>/ (a tar blob extracted once). Files appear atomically
+// (temp + rename), so concurrent slots and restarts never see partial data.
+// Also packs a directory into a deterministic tar (sorted names, zero mtimes
+// and owners: the same dataset always gets the same digest).
+// No eviction (documented in docs/local-cluster.md). Thread-safe.
+#ifndef MTMARL_WORKER_PROCESS_CACHE_H_
+#define MTMARL_WORKER_PROCESS_CACHE_H_
+
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "client/ctl/rpc.h"
+
+namespace mtmarl::worker {
+
+class ArtifactCache {
+ public:
+  ArtifactCache(std::string dir, std::shared_ptr<ctl::Connection> conn)
+      : dir_(std::move(dir)), conn_(std::move(conn)) {}
+
+  // Local path of blob `digest`, downloading it on a miss. Errors name the
+  // digest ("cannot fetch artifact sha256:...: ...").
+  absl::StatusOr<std::string> Fetch(const std::string& digest);
+  // Directory holding the unpacked tar blob `digest`.
+  absl::StatusOr<std::string> FetchDir(const std::string& digest);
+  const std::string& dir() const { return dir_; }
+
+ private:
+  std::string dir_;
+  std::shared_ptr<ctl::Connection> conn_;
+  std::mutex mu_;
+};
+
+// Packs `dir` (its contents, not the directory itself) into `tar_path`.
+absl::Status PackDir(const std::string& dir, const std::string& tar_path);
+// Unpacks `tar_path` into the new directory `dir`.
+absl::Status UnpackTar(const std::string& tar_path, const std::string& dir);
+
+// Runs argv (argv[0] looked up in PATH), waits; error with the output tail
+// when it exits non-zero.
+absl::Status RunCommand(const std::vector<std::string>& argv);
+
+}  // namespace mtmarl::worker
+
+#endif  // MTMARL_WORKER_PROCESS_CACHE_H_

@@ -1,0 +1,116 @@
+#include "worker/process/runners.h"
+
+#include "absl/strings/str_cat.h"
+#include "envs/common/file_util.h"
+#include "worker/data/collect.h"
+
+namespace mtmarl::worker {
+namespace v1 = ::mtmarl::v1;
+using json = nlohmann::json;
+
+std::string FullTaskName(const std::string& env, const std::string& task) {
+  if (task.find('/') != std::string::npos || env.empty()) return task;
+  return env + "/" + task;
+}
+
+JobOutcome RunCollect(JobContext& ctx) {
+  const json& p = ctx.payload();
+  data::CollectConfig config;
+  try {
+    config.task =
+        FullTaskName(p.value("env", ""), p.at("task").get<std::string>());
+    const json& ds = p.at("dataset");
+    config.rollouts = ds.at("rollouts").get<int>();
+    const std::string quality = ds.value("quality", "all");
+    if (quality != "all") {
+      return JobOutcome::Failed(
+          absl::InvalidArgumentError(
+              "dataset.quality '" + quality +
+              "' is not supported by this worker's collector (use all)"),
+          false);
+    }
+    const json collect = p.value("collect", json::object());
+    config.episodes_per_rollout = collect.value("episodes_per_rollout", 1);
+    config.seed = collect.value("seed", 0);
+  } catch (const std::exception& e) {
+    return JobOutcome::Failed(
+        absl::InvalidArgumentError(std::string("bad collect payload: ") +
+                                   e.what()),
+        false);
+  }
+  config.out_dir = ctx.work_dir() + "/dataset";
+  config.threads = std::max(1, ctx.threads());
+  config.show_progress = false;
+  config.resume = true;
+  ctx.SetProgress(
+      0, static_cast<int64_t>(config.rollouts) * config.episodes_per_rollout,
+      "collecting", config.task);
+  ctx.Log(absl::StrCat("collecting ", config.task, ": ", config.rollouts,
+                       " rollouts x ", config.episodes_per_rollout,
+                       " episodes, seed ", config.seed));
+  absl::StatusOr<data::CollectSummary> summary;
+  auto existing = data::ReadManifest(config.out_dir);
+  if (existing.ok()) {
+    // A previous attempt finished collecting but did not report.
+    data::CollectSummary s;
+    s.out_dir = config.out_dir;
+    s.manifest = *existing;
+    summary = s;
+  } else {
+    summary =
+        data::CollectDataset(config, [&](const data::CollectProgress& pr) {
+          ctx.SetProgress(pr.episodes_done, pr.episodes_total, "collecting",
+                          absl::StrCat("rollout ", pr.rollouts_done, "/",
+                                       pr.rollouts_total));
+          ctx.Metric("collect/episodes", pr.rollouts_done,
+                     static_cast<double>(pr.episodes_done));
+          return !ctx.ShouldStop();
+        });
+  }
+  if (!summary.ok()) {
+    if (absl::IsCancelled(summary.status())) {
+      JobOutcome o;
+      o.outcome = ctx.stop_reason() == StopReason::kCancelled
+                      ? v1::ReportResultRequest::CANCELLED
+                      : v1::ReportResultRequest::PREEMPTED;
+      o.message =
+          "stopped; the partial dataset resumes on the next attempt on this "
+          "worker";
+      return o;
+    }
+    const bool retryable = !absl::IsInvalidArgument(summary.status()) &&
+                           !absl::IsNotFound(summary.status());
+    return JobOutcome::Failed(summary.status(), retryable);
+  }
+  ctx.SetProgress(summary->manifest.episodes, summary->manifest.episodes,
+                  "uploading");
+  auto ref = ctx.Upload(config.out_dir, "dataset", "dataset");
+  if (!ref.ok()) return JobOutcome::Failed(ref.status(), true);
+  JobOutcome o;
+  o.outputs.push_back(*ref);
+  const auto& m = summary->manifest;
+  o.summary = {{"task", m.task},
+               {"episodes", m.episodes},
+               {"timesteps", m.timesteps},
+               {"seconds", summary->seconds},
+               {"reference_return",
+                {{"mean", m.reference.mean},
+                 {"std", m.reference.std},
+                 {"episodes", m.reference.episodes},
+                 {"policy", m.reference.policy}}}};
+  o.message = absl::StrCat(m.episodes, " episodes, ", m.timesteps,
+                           " steps; reference return ", m.reference.mean);
+  return o;
+}
+
+#ifndef MTMARL_WORKER_HAVE_TORCH
+bool CudaAvailable() { return false; }
+#endif
+
+std::map<v1::JobKind, JobRunner> MakeRunners() {
+  std::map<v1::JobKind, JobRunner> runners;
+  runners[v1::COLLECT] = RunCollect;
+  return runners;
+}
+
+}  // namespace mtmarl::worker
