@@ -630,6 +630,22 @@ TEST(RwareJsonTest, BadInputIsInvalidArgumentNamingTheField) {
   EXPECT_EQ(env->ToJson(), before);
 }
 
+TEST(RwareJsonTest, MinimalHandWrittenScenarioOfTheDocs) {
+  // docs/scenario-json-rware.md: shelves, deliveries, carrying and rng omitted.
+  const json s = json::parse(R"({"family": "rware", "config": {"num_agents": 2},
+      "state": {"step_count": 0,
+                "agents": [{"pos": [0, 0], "dir": 1}, {"pos": [10, 4], "dir": 0}],
+                "request_queue": [3, 17]}})");
+  auto env = RwareEnv::CreateFromJson(s);
+  ASSERT_THAT(env.status(), IsOk());
+  EXPECT_EQ((*env)->num_shelves(), 32);
+  EXPECT_EQ((*env)->shelf(3).requested, 1);
+  EXPECT_EQ((*env)->shelf(17).requested, 1);
+  EXPECT_EQ((*env)->ShelfAt((*env)->slot(17)[0], (*env)->slot(17)[1]), 17);
+  EXPECT_TRUE((*env)->IsGoal(10, 4));
+  EXPECT_EQ((*env)->AgentAt(10, 4), 1);
+}
+
 TEST(RwareRenderTest, ShowsAgentsShelvesAndGoals) {
   auto env = GoldenEnv();
   const std::string text = env->Render();
