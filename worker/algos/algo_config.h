@@ -1,0 +1,56 @@
+// File: worker/algos/algo_config.h
+//
+// AlgoConfig: which offline MARL loss trains the Sable network and its
+// hyperparameters (models spec §2-4, §9), with the paper's defaults, plus
+// the agent-permutation mode of spec §6.2. Plain data, no LibTorch.
+#ifndef MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
+#define MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "nlohmann/json.hpp"
+
+namespace mtmarl::algos {
+
+enum class AlgorithmKind {
+  kOryx,  // MT Oryx: sequential ICQ (spec §2)
+  kCql,   // MT CQL-Sable (spec §3)
+  kBc,    // MT BC-Sable (spec §4)
+};
+const char* AlgorithmName(AlgorithmKind kind);  // "oryx" | "cql" | "bc"
+absl::StatusOr<AlgorithmKind> ParseAlgorithm(const std::string& name);
+
+// How agent slots are shuffled before every update (spec §6.2).
+enum class PermutationMode {
+  kAllSlots,  // paper: one permutation per update over all N_max slots,
+              // real and padded together (default)
+  kPadsLast,  // per sequence, permute the real agents only; pads stay last
+              // (padding exactly neutral, §1.8)
+  kNone,      // no shuffling (ablation "no masking and shuffling")
+};
+const char* PermutationName(
+    PermutationMode mode);  // "all" | "pads_last" | "none"
+absl::StatusOr<PermutationMode> ParsePermutation(const std::string& name);
+
+struct AlgoConfig {
+  AlgorithmKind kind = AlgorithmKind::kOryx;
+  double gamma = 0.99;  // discount
+  double tau = 0.005;   // Polyak rate of the target net, every update
+  double value_temperature = 1000;  // ICQ beta_v (Oryx)
+  double policy_temperature = 0.1;  // ICQ beta_p (Oryx)
+  double critic_coef = 1.0;         // c_Q (Oryx)
+  double cql_alpha = 10.0;          // CQL regulariser weight (paper)
+  // CQL TD target: true = online argmax over legal actions, evaluated by the
+  // target net (double Q, og-marl IQL+CQL); false = max over the target net.
+  bool cql_double_q = true;
+  PermutationMode permutation = PermutationMode::kAllSlots;
+};
+
+nlohmann::json AlgoConfigToJson(const AlgoConfig& config);
+// Missing keys keep defaults; unknown keys and bad values are errors.
+absl::StatusOr<AlgoConfig> AlgoConfigFromJson(const nlohmann::json& json);
+
+}  // namespace mtmarl::algos
+
+#endif  // MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_

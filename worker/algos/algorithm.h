@@ -1,0 +1,127 @@
+// File: worker/algos/algorithm.h
+//
+// The one interface of the three offline losses (MT Oryx, MT CQL-Sable,
+// MT BC-Sable; models spec §2-4, §6.4): given the online network (and the
+// target network when the algorithm has one) and a LossBatch, return a
+// differentiable scalar loss and detached metric scalars. The trainer owns
+// optimisation, clipping and the Polyak update.
+//
+// Also the conversion of a sampler data::Batch into a LossBatch on a device
+// (shifted reset flags, masks) and the per-update agent permutation (§6.2).
+//
+// Masking (spec §6.4): critic terms average over positions whose token and
+// next-step token are real agents and whose step was not truncated (a
+// truncated step's next state is not in the data, so it neither bootstraps
+// into the next episode nor is treated as terminal); policy / BC / CQL terms
+// average over real-agent tokens; ICQ batch softmaxes give invalid entries
+// weight 0 and rescale to n_valid * softmax.
+//
+// Algorithms are stateless apart from their config; not thread-safe only in
+// that LibTorch modules passed in are not.
+#ifndef MTMARL_WORKER_ALGOS_ALGORITHM_H_
+#define MTMARL_WORKER_ALGOS_ALGORITHM_H_
+
+#include <torch/torch.h>
+
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "envs/common/rng.h"
+#include "worker/algos/algo_config.h"
+#include "worker/data/batch.h"
+#include "worker/model/sable.h"
+
+namespace mtmarl::algos {
+
+// A training batch as tensors on the training device.
+struct LossBatch {
+  torch::Tensor obs;         // [B, T, N, O] float
+  torch::Tensor actions;     // [B, T, N] int64
+  torch::Tensor legal;       // [B, T, N, A] bool
+  torch::Tensor rewards;     // [B, T, N] float
+  torch::Tensor agent_mask;  // [B, T, N] float
+  torch::Tensor terminated;  // [B, T] float, raw: step t ended the episode
+  torch::Tensor truncated;   // [B, T] float, raw: step t hit the time limit
+  torch::Tensor resets;      // [B, T] float, shifted: step t starts an episode
+
+  model::SableInputs inputs() const {
+    return {obs, actions, legal, agent_mask, resets};
+  }
+};
+
+// Validates the batch (sizes, action range, dataset actions legal for real
+// agents) and copies it to `device`. INVALID_ARGUMENT names the field.
+absl::StatusOr<LossBatch> MakeLossBatch(const data::Batch& batch,
+                                        const torch::Device& device);
+
+// Applies the update's agent permutation in place (spec §6.2) to every
+// per-agent field. kAllSlots: one permutation of the N slots for the whole
+// batch; kPadsLast: per sequence, real agents (agent_mask at t = 0) shuffled
+// among themselves, pads kept after them; kNone: nothing.
+void PermuteAgents(PermutationMode mode, Rng& rng, LossBatch* batch);
+
+enum class ActionRule {
+  kSamplePolicy,  // sample from the masked policy (Oryx; BC default)
+  kGreedyPolicy,  // argmax of the masked policy
+  kGreedyQ,       // argmax of the masked Q (CQL-Sable)
+};
+const char* ActionRuleName(ActionRule rule);
+
+struct LossResult {
+  torch::Tensor loss;  // scalar, differentiable
+  // Detached scalar tensors (one host sync when the trainer reads them all).
+  std::vector<std::pair<std::string, torch::Tensor>> metrics;
+};
+
+class Algorithm {
+ public:
+  virtual ~Algorithm() = default;
+  virtual AlgorithmKind kind() const = 0;
+  virtual bool needs_target() const = 0;
+  virtual ActionRule default_action_rule() const = 0;
+  // `target` is null iff !needs_target().
+  virtual LossResult Loss(model::SableNetImpl& online,
+                          model::SableNetImpl* target,
+                          const LossBatch& batch) = 0;
+};
+
+// INVALID_ARGUMENT if the model lacks a head the algorithm needs (Oryx: both;
+// CQL: Q; BC: policy).
+absl::StatusOr<std::unique_ptr<Algorithm>> MakeAlgorithm(
+    const AlgoConfig& config, const model::ModelConfig& model);
+
+// Implementations (one file each: oryx.cc, cql.cc, bc.cc).
+std::unique_ptr<Algorithm> MakeOryx(const AlgoConfig& config,
+                                    const model::ModelConfig& model);
+std::unique_ptr<Algorithm> MakeCql(const AlgoConfig& config,
+                                   const model::ModelConfig& model);
+std::unique_ptr<Algorithm> MakeBc(const AlgoConfig& config,
+                                  const model::ModelConfig& model);
+
+// ---- shared loss pieces (used by the implementations and tests) ----
+
+// sum(x * m) / max(sum(m), 1).
+torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m);
+
+// ICQ weights: n_valid(pos) * softmax over the batch axis (dim 0) of x at
+// every other index, invalid entries (m = 0) excluded and weighted 0.
+torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
+                                  const torch::Tensor& m);
+
+// Mask of critic positions t < T-1: [B, T-1, N] (see header comment).
+torch::Tensor TdMask(const LossBatch& batch);
+
+// The critic loss at t < T-1 against targets y [B, T-1, N] for the data
+// actions: HL-Gauss cross-entropy (q_logits defined) or 1/2 squared error on
+// q_data. Returns the per-position loss [B, T-1, N].
+torch::Tensor CriticLoss(const model::SableOutput& out,
+                         const torch::Tensor& q_data, const torch::Tensor& y,
+                         const torch::Tensor& actions,
+                         const model::ModelConfig& model);
+
+}  // namespace mtmarl::algos
+
+#endif  // MTMARL_WORKER_ALGOS_ALGORITHM_H_

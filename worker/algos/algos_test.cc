@@ -1,0 +1,425 @@
+// Losses: HL-Gauss projection, ICQ weights, CQL and Oryx hand cases,
+// termination/truncation handling, masking and padding neutrality, agent
+// permutation, batch validation.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <cmath>
+
+#include "envs/common/status_matchers.h"
+#include "worker/algos/algorithm.h"
+#include "worker/algos/hl_gauss.h"
+
+namespace mtmarl::algos {
+namespace {
+
+using model::ModelConfig;
+using model::QHeadKind;
+using model::SableNet;
+using ::mtmarl::testing::StatusIs;
+
+TEST(HlGaussTest, MassSumsToOneAndMeanMatchesTarget) {
+  HlGaussSupport s{-1.0, 1.0, 51, 0.75};
+  auto centres = HlGaussCentres(s, torch::kFloat64);
+  auto y = torch::linspace(-0.9, 0.9, 37, torch::kFloat64);
+  auto p = HlGaussProject(y, s);
+  ASSERT_EQ(p.sizes(), (std::vector<int64_t>{37, 51}));
+  EXPECT_LT((p.sum(-1) - 1).abs().max().item<double>(), 1e-12);
+  EXPECT_GE(p.min().item<double>(), 0.0);
+  const double width = 2.0 / 51;
+  auto mean = (p * centres).sum(-1);
+  EXPECT_LT((mean - y).abs().max().item<double>(), 0.02 * width);
+  // Most of the mass sits within a few bins of the target.
+  auto near = (p * ((centres - y.unsqueeze(-1)).abs() < 2.5 * width)).sum(-1);
+  EXPECT_GT(near.min().item<double>(), 0.99);
+}
+
+TEST(HlGaussTest, TargetsOutsideTheSupportAreClipped) {
+  HlGaussSupport s{-20.0, 20.0, 51, 0.75};
+  auto p_hi =
+      HlGaussProject(torch::tensor({20.0, 35.0, 1e6}, torch::kFloat64), s);
+  EXPECT_TRUE(torch::allclose(p_hi[0], p_hi[1]));
+  EXPECT_TRUE(torch::allclose(p_hi[0], p_hi[2]));
+  EXPECT_FALSE(torch::isnan(p_hi).any().item<bool>());
+  auto p_lo = HlGaussProject(torch::tensor({-1e9}, torch::kFloat32), s);
+  EXPECT_FALSE(torch::isnan(p_lo).any().item<bool>());
+  EXPECT_NEAR(p_lo.sum().item<double>(), 1.0, 1e-5);
+  // The edge bin holds the most mass; the mean stays inside the support.
+  EXPECT_EQ(p_hi[0].argmax().item<int64_t>(), 50);
+  auto c = HlGaussCentres(s, torch::kFloat64);
+  const double mean = (p_hi[0] * c).sum().item<double>();
+  EXPECT_LT(mean, 20.0);
+  EXPECT_GT(mean, 19.0);
+}
+
+TEST(HlGaussTest, CrossEntropyIsMinimalAtTheTarget) {
+  HlGaussSupport s;
+  auto p = HlGaussProject(torch::tensor({0.3}, torch::kFloat64), s);
+  auto ce_self =
+      HlGaussCrossEntropy(p.clamp_min(1e-30).log(), p).item<double>();
+  auto ce_other = HlGaussCrossEntropy(
+                      HlGaussProject(torch::tensor({-0.3}, torch::kFloat64), s)
+                          .clamp_min(1e-30)
+                          .log(),
+                      p)
+                      .item<double>();
+  EXPECT_LT(ce_self, ce_other);
+}
+
+TEST(IcqWeightsTest, HandCase) {
+  auto x = torch::tensor({0.0, std::log(3.0)}, torch::kFloat64).view({2, 1});
+  auto w = BatchSoftmaxWeights(x, torch::ones({2, 1}, torch::kFloat64));
+  EXPECT_NEAR(w[0][0].item<double>(), 0.5, 1e-12);
+  EXPECT_NEAR(w[1][0].item<double>(), 1.5, 1e-12);
+  // An invalid entry gets 0 and the rest are rescaled to mean 1.
+  auto x3 = torch::tensor({0.0, 5.0, 1.0}, torch::kFloat64).view({3, 1});
+  auto m3 = torch::tensor({1.0, 0.0, 1.0}, torch::kFloat64).view({3, 1});
+  auto w3 = BatchSoftmaxWeights(x3, m3);
+  const double e = std::exp(1.0);
+  EXPECT_NEAR(w3[0][0].item<double>(), 2.0 / (1 + e), 1e-12);
+  EXPECT_EQ(w3[1][0].item<double>(), 0.0);
+  EXPECT_NEAR(w3[2][0].item<double>(), 2.0 * e / (1 + e), 1e-12);
+  // A position with no valid entry gets all-zero weights, not NaN.
+  auto w0 = BatchSoftmaxWeights(x3, torch::zeros({3, 1}, torch::kFloat64));
+  EXPECT_EQ(w0.abs().sum().item<double>(), 0.0);
+}
+
+ModelConfig TinyConfig(QHeadKind q) {
+  ModelConfig c;
+  c.obs_width = 3;
+  c.num_actions = 2;
+  c.embed_dim = 16;
+  c.num_heads = 2;
+  c.q_head = q;
+  c.hl_gauss_bins = 21;
+  c.value_min = -5;
+  c.value_max = 5;
+  return c;
+}
+
+// Makes the heads constant: Q(j, a) = q_bias[a], logits = logit_bias[a].
+void MakeHeadsConstant(SableNet& net, std::vector<float> q_bias,
+                       std::vector<float> logit_bias) {
+  torch::NoGradGuard g;
+  net->q_head->out->weight.zero_();
+  net->q_head->out->bias.copy_(torch::tensor(q_bias));
+  if (!net->policy_head.is_empty()) {
+    net->policy_head->out->weight.zero_();
+    net->policy_head->out->bias.copy_(torch::tensor(logit_bias));
+  }
+}
+
+data::Batch HandBatch(int b, int t, int n, int o, int a) {
+  data::Batch batch;
+  batch.Resize(b, t, n, o, a);
+  for (size_t i = 0; i < batch.obs.size(); ++i) batch.obs[i] = 0.1f * (i % 7);
+  std::fill(batch.legal.begin(), batch.legal.end(), 1);
+  std::fill(batch.agent_mask.begin(), batch.agent_mask.end(), 1);
+  std::fill(batch.num_valid_agents.begin(), batch.num_valid_agents.end(), n);
+  return batch;
+}
+
+double Metric(const LossResult& r, const std::string& name) {
+  for (const auto& [k, v] : r.metrics) {
+    if (k == name) return v.item<double>();
+  }
+  ADD_FAILURE() << "no metric " << name;
+  return NAN;
+}
+
+TEST(CqlTest, HandCaseSignAndMagnitude) {
+  ModelConfig mc = TinyConfig(QHeadKind::kScalar);
+  mc.policy_head = false;
+  SableNet online(mc), target(mc);
+  online->Initialize(1);
+  target->Initialize(1);
+  MakeHeadsConstant(online, {1.f, 3.f}, {});
+  MakeHeadsConstant(target, {1.f, 3.f}, {});
+  AlgoConfig ac;
+  ac.kind = AlgorithmKind::kCql;
+  ASSERT_OK_AND_ASSIGN(auto algo, MakeAlgorithm(ac, mc));
+  data::Batch batch = HandBatch(1, 2, 1, 3, 2);
+  batch.actions = {0, 0};
+  batch.rewards = {0.5f, 0.f};
+  ASSERT_OK_AND_ASSIGN(LossBatch lb, MakeLossBatch(batch, torch::kCPU));
+  LossResult r = algo->Loss(*online, target.get(), lb);
+  const double gap = std::log(std::exp(1.0) + std::exp(3.0)) - 1.0;  // 2.1269
+  const double td =
+      0.5 * std::pow(0.5 + 0.99 * 3.0 - 1.0, 2);  // double-Q: a* = 1
+  EXPECT_NEAR(Metric(r, "cql_term"), gap, 1e-5);
+  EXPECT_NEAR(Metric(r, "critic_loss"), td, 1e-4);
+  EXPECT_NEAR(r.loss.item<double>(), td + 10.0 * gap, 1e-3);
+  // Sign: the regulariser's gradient raises the data action's Q and lowers
+  // the other one (checked on the constant head bias, alpha dominating).
+  online->zero_grad();
+  (ac.cql_alpha *
+   MaskedMean(
+       torch::logsumexp(online->Forward(lb.inputs(), false, true).q, -1) -
+           online->Forward(lb.inputs(), false, true).q_raw.select(-1, 0),
+       lb.agent_mask))
+      .backward();
+  auto grad = online->q_head->out->bias.grad();
+  EXPECT_LT(grad[0].item<double>(), 0.0);
+  EXPECT_GT(grad[1].item<double>(), 0.0);
+
+  // An illegal action drops out of the logsumexp.
+  batch.legal = {1, 0, 1, 1};
+  ASSERT_OK_AND_ASSIGN(LossBatch lb2, MakeLossBatch(batch, torch::kCPU));
+  EXPECT_NEAR(Metric(algo->Loss(*online, target.get(), lb2), "cql_term"),
+              (0.0 + gap) / 2, 1e-5);
+
+  // Terminal step: no bootstrap. Truncated step: no TD term at all.
+  batch.legal = {1, 1, 1, 1};
+  batch.terminated = {1, 0};
+  ASSERT_OK_AND_ASSIGN(LossBatch lb3, MakeLossBatch(batch, torch::kCPU));
+  EXPECT_NEAR(Metric(algo->Loss(*online, target.get(), lb3), "critic_loss"),
+              0.5 * 0.25, 1e-5);
+  batch.terminated = {0, 0};
+  batch.truncated = {1, 0};
+  ASSERT_OK_AND_ASSIGN(LossBatch lb4, MakeLossBatch(batch, torch::kCPU));
+  EXPECT_EQ(Metric(algo->Loss(*online, target.get(), lb4), "critic_loss"), 0.0);
+  EXPECT_EQ(lb4.resets[0][1].item<float>(), 1.f);  // memory still resets
+}
+
+TEST(OryxTest, HandCase) {
+  ModelConfig mc = TinyConfig(QHeadKind::kScalar);
+  SableNet online(mc), target(mc);
+  online->Initialize(2);
+  target->Initialize(2);
+  MakeHeadsConstant(online, {1.f, 3.f}, {0.f, 0.f});
+  MakeHeadsConstant(target, {1.f, 3.f}, {0.f, 0.f});
+  AlgoConfig ac;  // paper defaults: beta_v 1000, beta_p 0.1, gamma 0.99
+  ASSERT_OK_AND_ASSIGN(auto algo, MakeAlgorithm(ac, mc));
+  data::Batch batch = HandBatch(2, 2, 1, 3, 2);
+  batch.actions = {0, 0, 1, 1};  // seq 0 takes action 0, seq 1 action 1
+  batch.rewards = {0.3f, 0.f, 0.7f, 0.f};
+  ASSERT_OK_AND_ASSIGN(LossBatch lb, MakeLossBatch(batch, torch::kCPU));
+  online->zero_grad();
+  LossResult r = algo->Loss(*online, target.get(), lb);
+  // Value weights at t = 1 over the batch: 2 softmax([1, 3] / 1000).
+  const double e0 = std::exp(1.0 / 1000), e1 = std::exp(3.0 / 1000);
+  const double w0 = 2 * e0 / (e0 + e1), w1 = 2 * e1 / (e0 + e1);
+  const double y0 = 0.3 + 0.99 * w0 * 1.0, y1 = 0.7 + 0.99 * w1 * 3.0;
+  const double critic =
+      0.5 * (std::pow(y0 - 1.0, 2) + std::pow(y1 - 3.0, 2)) / 2;
+  EXPECT_NEAR(Metric(r, "critic_loss"), critic, 1e-4);
+  // Advantages -1 / +1 (baseline 2); policy weights 2 softmax([-1, 1] / 0.1)
+  // sum to 2 per position, so L_pi = log 2 with a uniform policy.
+  EXPECT_NEAR(Metric(r, "policy_loss"), std::log(2.0), 1e-5);
+  EXPECT_NEAR(r.loss.item<double>(), critic + std::log(2.0), 1e-4);
+  EXPECT_NEAR(Metric(r, "policy_weight_max"), 2.0 / (1 + std::exp(-20.0)),
+              1e-6);
+  // The policy gradient favours the positive-advantage data action (1).
+  r.loss.backward();
+  auto g = online->policy_head->out->bias.grad();
+  const double u1 = 2.0 / (1 + std::exp(-20.0)), u0 = 2.0 - u1;
+  EXPECT_NEAR(g[0].item<double>(), 0.25 * (u1 - u0), 1e-5);
+  EXPECT_NEAR(g[1].item<double>(), -0.25 * (u1 - u0), 1e-5);
+}
+
+// Random full batch helper for invariance tests.
+data::Batch RandomBatch(int b, int t, int n, int real, int o, int a,
+                        uint64_t seed) {
+  Rng rng(seed);
+  data::Batch batch;
+  batch.Resize(b, t, n, o, a);
+  for (int s = 0; s < b; ++s) {
+    for (int k = 0; k < t; ++k) {
+      batch.terminated[s * t + k] = rng.Bernoulli(0.15);
+      batch.truncated[s * t + k] =
+          !batch.terminated[s * t + k] && rng.Bernoulli(0.05);
+      const float reward = rng.UniformFloat(-1, 1);
+      for (int i = 0; i < n; ++i) {
+        const size_t j = (static_cast<size_t>(s) * t + k) * n + i;
+        const bool is_real = i < real;
+        batch.agent_mask[j] = is_real;
+        batch.rewards[j] = is_real ? reward : 0.f;
+        for (int f = 0; f < o; ++f) {
+          batch.obs[j * o + f] = is_real ? rng.UniformFloat(-1, 1) : 0.f;
+        }
+        for (int x = 0; x < a; ++x) {
+          batch.legal[j * a + x] =
+              is_real ? (x == 0 || rng.Bernoulli(0.7)) : x == 0;
+        }
+        int act = 0;
+        if (is_real) {
+          do act = rng.Below(a);
+          while (!batch.legal[j * a + act]);
+        }
+        batch.actions[j] = act;
+      }
+    }
+    batch.num_valid_agents[s] = real;
+  }
+  return batch;
+}
+
+data::Batch DropPads(const data::Batch& in, int real) {
+  data::Batch out;
+  const int b = in.batch_size, t = in.seq_len, n = in.num_agents,
+            o = in.obs_width, a = in.num_actions;
+  out.Resize(b, t, real, o, a);
+  for (int s = 0; s < b * t; ++s) {
+    for (int i = 0; i < real; ++i) {
+      const size_t src = static_cast<size_t>(s) * n + i,
+                   dst = static_cast<size_t>(s) * real + i;
+      out.actions[dst] = in.actions[src];
+      out.rewards[dst] = in.rewards[src];
+      out.agent_mask[dst] = in.agent_mask[src];
+      std::copy_n(&in.obs[src * o], o, &out.obs[dst * o]);
+      std::copy_n(&in.legal[src * a], a, &out.legal[dst * a]);
+    }
+  }
+  out.terminated = in.terminated;
+  out.truncated = in.truncated;
+  out.num_valid_agents = in.num_valid_agents;
+  return out;
+}
+
+class AllAlgorithmsTest : public ::testing::TestWithParam<AlgorithmKind> {
+ protected:
+  ModelConfig Model() const {
+    ModelConfig mc =
+        TinyConfig(GetParam() == AlgorithmKind::kBc ? QHeadKind::kNone
+                                                    : QHeadKind::kHlGauss);
+    mc.obs_width = 5;
+    mc.num_actions = 4;
+    mc.num_blocks = 2;
+    return mc;
+  }
+  double LossOf(const data::Batch& batch, const ModelConfig& mc) {
+    SableNet online(mc), target(mc);
+    online->Initialize(5);
+    target->Initialize(6);
+    AlgoConfig ac;
+    ac.kind = GetParam();
+    auto algo = MakeAlgorithm(ac, mc);
+    EXPECT_TRUE(algo.ok());
+    auto lb = MakeLossBatch(batch, torch::kCPU);
+    EXPECT_TRUE(lb.ok()) << lb.status();
+    torch::NoGradGuard g;
+    LossResult r = (*algo)->Loss(
+        *online, (*algo)->needs_target() ? target.get() : nullptr, *lb);
+    EXPECT_TRUE(std::isfinite(r.loss.item<double>()));
+    return r.loss.item<double>();
+  }
+};
+
+// Zero-padded agents after the real ones do not change the loss (spec §1.8,
+// §6.4): the masked means and ICQ batch softmaxes ignore them exactly.
+TEST_P(AllAlgorithmsTest, PaddingIsNeutral) {
+  const ModelConfig mc = Model();
+  data::Batch padded = RandomBatch(6, 5, 5, 3, mc.obs_width, mc.num_actions, 1);
+  const double with_pads = LossOf(padded, mc);
+  const double without = LossOf(DropPads(padded, 3), mc);
+  EXPECT_NEAR(with_pads, without, 1e-5 * std::max(1.0, std::abs(without)));
+}
+
+// Reordering the sequences of a batch does not change the loss (batch-axis
+// softmaxes and masked means are symmetric in b).
+TEST_P(AllAlgorithmsTest, InvariantToSequenceOrder) {
+  const ModelConfig mc = Model();
+  data::Batch batch = RandomBatch(5, 4, 3, 3, mc.obs_width, mc.num_actions, 2);
+  data::Batch rev = batch;
+  const int b = 5;
+  const size_t per = batch.obs.size() / b, pa = batch.actions.size() / b,
+               pl = batch.legal.size() / b, pt = batch.terminated.size() / b;
+  for (int s = 0; s < b; ++s) {
+    const int r = b - 1 - s;
+    std::copy_n(&batch.obs[s * per], per, &rev.obs[r * per]);
+    std::copy_n(&batch.actions[s * pa], pa, &rev.actions[r * pa]);
+    std::copy_n(&batch.rewards[s * pa], pa, &rev.rewards[r * pa]);
+    std::copy_n(&batch.agent_mask[s * pa], pa, &rev.agent_mask[r * pa]);
+    std::copy_n(&batch.legal[s * pl], pl, &rev.legal[r * pl]);
+    std::copy_n(&batch.terminated[s * pt], pt, &rev.terminated[r * pt]);
+    std::copy_n(&batch.truncated[s * pt], pt, &rev.truncated[r * pt]);
+  }
+  EXPECT_NEAR(LossOf(batch, mc), LossOf(rev, mc), 1e-5);
+}
+
+INSTANTIATE_TEST_SUITE_P(Algorithms, AllAlgorithmsTest,
+                         ::testing::Values(AlgorithmKind::kOryx,
+                                           AlgorithmKind::kCql,
+                                           AlgorithmKind::kBc),
+                         [](const auto& info) {
+                           return std::string(AlgorithmName(info.param));
+                         });
+
+// The per-update permutation moves every per-agent field of an agent
+// together, identically at every step; the loss on the permuted batch equals
+// the loss of the same data laid out in that agent order.
+TEST(PermutationTest, MovesAgentsConsistently) {
+  data::Batch batch = RandomBatch(4, 3, 5, 3, 2, 3, 3);
+  // Tag agents: obs feature 0 = agent slot id for real agents.
+  for (size_t j = 0; j < batch.actions.size(); ++j) {
+    if (batch.agent_mask[j]) batch.obs[j * 2] = static_cast<float>(j % 5);
+  }
+  ASSERT_OK_AND_ASSIGN(LossBatch orig, MakeLossBatch(batch, torch::kCPU));
+  for (PermutationMode mode :
+       {PermutationMode::kAllSlots, PermutationMode::kPadsLast}) {
+    LossBatch lb = orig;
+    Rng rng(7);
+    PermuteAgents(mode, rng, &lb);
+    bool moved = false;
+    for (int s = 0; s < 4; ++s) {
+      for (int i = 0; i < 5; ++i) {
+        // Find where slot i came from: by comparing full rows at t = 0.
+        int src = -1;
+        for (int k = 0; k < 5 && src < 0; ++k) {
+          if (torch::equal(lb.obs[s][0][i], orig.obs[s][0][k]) &&
+              lb.agent_mask[s][0][i].item<float>() ==
+                  orig.agent_mask[s][0][k].item<float>()) {
+            src = k;
+          }
+        }
+        ASSERT_GE(src, 0);
+        moved |= src != i;
+        for (int t = 0; t < 3; ++t) {  // same source at every step, all fields
+          EXPECT_TRUE(torch::equal(lb.obs[s][t][i], orig.obs[s][t][src]));
+          EXPECT_TRUE(torch::equal(lb.legal[s][t][i], orig.legal[s][t][src]));
+          EXPECT_EQ(lb.actions[s][t][i].item<int64_t>(),
+                    orig.actions[s][t][src].item<int64_t>());
+          EXPECT_EQ(lb.rewards[s][t][i].item<float>(),
+                    orig.rewards[s][t][src].item<float>());
+        }
+        if (mode == PermutationMode::kPadsLast) {
+          EXPECT_EQ(lb.agent_mask[s][0][i].item<float>() > 0, i < 3)
+              << "pads last";
+        }
+      }
+    }
+    EXPECT_TRUE(moved) << PermutationName(mode);
+    // Dones are per step, untouched.
+    EXPECT_TRUE(torch::equal(lb.resets, orig.resets));
+  }
+  LossBatch same = orig;
+  Rng rng(1);
+  PermuteAgents(PermutationMode::kNone, rng, &same);
+  EXPECT_TRUE(torch::equal(same.obs, orig.obs));
+}
+
+TEST(LossBatchTest, RejectsBadBatches) {
+  data::Batch batch = RandomBatch(2, 3, 2, 2, 2, 3, 4);
+  data::Batch bad = batch;
+  bad.actions[3] = 7;
+  EXPECT_THAT(MakeLossBatch(bad, torch::kCPU).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       ::testing::HasSubstr("outside [0, 3)")));
+  bad = batch;
+  bad.legal[bad.actions[1] + 3 * 1] = 0;
+  EXPECT_THAT(MakeLossBatch(bad, torch::kCPU).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       ::testing::HasSubstr("illegal")));
+  bad = batch;
+  bad.obs.pop_back();
+  EXPECT_THAT(MakeLossBatch(bad, torch::kCPU).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       ::testing::HasSubstr("'obs'")));
+  ModelConfig no_q = TinyConfig(QHeadKind::kNone);
+  AlgoConfig ac;
+  EXPECT_FALSE(MakeAlgorithm(ac, no_q).ok());
+  EXPECT_FALSE(ParseAlgorithm("ppo").ok());
+}
+
+}  // namespace
+}  // namespace mtmarl::algos

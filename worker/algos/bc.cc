@@ -1,0 +1,46 @@
+// MT BC-Sable: autoregressive behaviour cloning, masked cross-entropy of the
+// policy head with teacher-forced actions (models spec §4, §6.4).
+#include "worker/algos/algorithm.h"
+
+namespace mtmarl::algos {
+namespace {
+
+class Bc : public Algorithm {
+ public:
+  explicit Bc(const AlgoConfig& config) : config_(config) {}
+
+  AlgorithmKind kind() const override { return AlgorithmKind::kBc; }
+  bool needs_target() const override { return false; }
+  ActionRule default_action_rule() const override {
+    return ActionRule::kSamplePolicy;
+  }
+
+  LossResult Loss(model::SableNetImpl& online, model::SableNetImpl* /*target*/,
+                  const LossBatch& batch) override {
+    model::SableOutput out =
+        online.Forward(batch.inputs(), /*need_policy=*/true, /*need_q=*/false);
+    const auto a = batch.actions.unsqueeze(-1);
+    const auto& m = batch.agent_mask;
+    auto log_pi = torch::log_softmax(out.logits, -1);
+    auto nll = -log_pi.gather(-1, a).squeeze(-1);
+    LossResult r;
+    r.loss = MaskedMean(nll, m);
+    torch::NoGradGuard no_grad;
+    auto correct = out.logits.argmax(-1).eq(batch.actions).to(m.dtype());
+    r.metrics = {{"bc_loss", r.loss.detach()},
+                 {"accuracy", MaskedMean(correct, m)}};
+    return r;
+  }
+
+ private:
+  AlgoConfig config_;
+};
+
+}  // namespace
+
+std::unique_ptr<Algorithm> MakeBc(const AlgoConfig& config,
+                                  const model::ModelConfig& /*model*/) {
+  return std::make_unique<Bc>(config);
+}
+
+}  // namespace mtmarl::algos
