@@ -111,14 +111,17 @@ void FamilyLayout::PadObservation(int task_index, int agent,
     std::fill(o, o + max_agents_, 0.f);
     o[agent] = 1.f;
   }
+  // Plain loops: blocks are a few floats, where memcpy calls cost more.
+  const float* in = native.data();
   for (const BlockCopy& c : copies_[task_index]) {
     const int n = c.count * c.width;
-    std::memcpy(o + c.dst_offset, native.data() + c.src_offset,
-                sizeof(float) * n);
+    float* dst = o + c.dst_offset;
+    const float* src = in + c.src_offset;
+    for (int k = 0; k < n; ++k) dst[k] = src[k];
     const float* pad = pads_[c.block].data();
-    float* p = o + c.dst_offset + n;
+    float* p = dst + n;
     for (int e = c.count; e < c.max_count; ++e, p += c.width) {
-      std::memcpy(p, pad, sizeof(float) * c.width);
+      for (int k = 0; k < c.width; ++k) p[k] = pad[k];
     }
   }
 }

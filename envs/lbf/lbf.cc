@@ -299,13 +299,27 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
       a.col = target_[i] % g;
     }
   }
+  int loaders = 0;
   for (int i = 0; i < p; ++i) {
     LbfAgent& a = agents_[i];
     occ_[a.row * g + a.col] = 1;
     // 3. Loading flag, rewritten every step.
     a.loading = actions[i] == kLoad;
-    reward_acc_[i] = 0.0;
+    loaders += a.loading;
   }
+  if (loaders == 0) {
+    // Nothing can be eaten or penalised: all rewards are 0 (fast path).
+    std::fill(rewards.begin(), rewards.begin() + p, 0.f);
+    ++step_count_;
+    truncated_ =
+        step_count_ >= config_.time_limit;  // not terminated: food is left
+    done_ = truncated_;
+    result->team_reward = 0.f;
+    result->terminated = false;
+    result->truncated = truncated_;
+    return;
+  }
+  std::fill(reward_acc_.begin(), reward_acc_.end(), 0.0);
   // 4-5. Eating and rewards.
   bool all_eaten = true;
   for (LbfFood& f : foods_) {
@@ -357,20 +371,18 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
 }
 
 void LbfEnv::WriteObservations(absl::Span<float> out) const {
+  // Branch-free selects: visibility is data-dependent and poorly predicted.
   const int p = config_.num_agents, fov = config_.fov;
   float* o = out.data();
   for (int i = 0; i < p; ++i) {
     const LbfAgent& me = agents_[i];
     const int r0 = std::max(me.row - fov, 0), c0 = std::max(me.col - fov, 0);
     for (const LbfFood& f : foods_) {
-      if (!f.eaten && std::abs(f.row - me.row) <= fov &&
-          std::abs(f.col - me.col) <= fov) {
-        o[0] = static_cast<float>(f.row - r0);
-        o[1] = static_cast<float>(f.col - c0);
-        o[2] = static_cast<float>(f.level);
-      } else {
-        o[0] = -1.f, o[1] = -1.f, o[2] = 0.f;
-      }
+      const bool vis = !f.eaten && std::abs(f.row - me.row) <= fov &&
+                       std::abs(f.col - me.col) <= fov;
+      o[0] = vis ? static_cast<float>(f.row - r0) : -1.f;
+      o[1] = vis ? static_cast<float>(f.col - c0) : -1.f;
+      o[2] = vis ? static_cast<float>(f.level) : 0.f;
       o += 3;
     }
     o[0] = static_cast<float>(me.row - r0);
@@ -380,13 +392,11 @@ void LbfEnv::WriteObservations(absl::Span<float> out) const {
     for (int j = 0; j < p; ++j) {
       if (j == i) continue;
       const LbfAgent& a = agents_[j];
-      if (std::abs(a.row - me.row) <= fov && std::abs(a.col - me.col) <= fov) {
-        o[0] = static_cast<float>(a.row - r0);
-        o[1] = static_cast<float>(a.col - c0);
-        o[2] = static_cast<float>(a.level);
-      } else {
-        o[0] = -1.f, o[1] = -1.f, o[2] = 0.f;
-      }
+      const bool vis =
+          std::abs(a.row - me.row) <= fov && std::abs(a.col - me.col) <= fov;
+      o[0] = vis ? static_cast<float>(a.row - r0) : -1.f;
+      o[1] = vis ? static_cast<float>(a.col - c0) : -1.f;
+      o[2] = vis ? static_cast<float>(a.level) : 0.f;
       o += 3;
     }
   }

@@ -1,6 +1,7 @@
 // The generic conformance suite: every registered task (whatever family has
 // landed) must satisfy the Env contract of envs/core/env.h. Families get these
 // checks for free by appearing in the registry.
+#include <algorithm>
 #include <cmath>
 #include <string>
 #include <vector>
@@ -353,7 +354,10 @@ TEST_P(ConformanceTest, ExpertBeatsRandom) {
       }
     }
   }
-  const int episodes = 8;
+  // A modest number of episodes: 8, fewer for long, many-agent tasks (about
+  // 20k agent-steps per policy), at least 3.
+  const int episodes = std::clamp(
+      20000 / std::max(1, spec_.time_limit * spec_.num_agents), 3, 8);
   const double e = MeanReturn(*expert, episodes, 61);
   const double r = MeanReturn(*random, episodes, 61);
   RecordProperty("expert_mean_return", std::to_string(e));

@@ -1,0 +1,229 @@
+// env_bench: environment throughput for every registered train task.
+//
+//   env_bench [--seconds 0.5] [--filter lbf] [--batch 64] [--threads K] [--all]
+//
+// Per task, three measurements, each with random legal actions (drawn from
+// the mask written every step), observations and masks written every step
+// and auto-reset:
+//   raw     one Env on one thread (Step + WriteObservations + WriteActionMasks)
+//   vec1    VecEnv, B instances, 1 thread, padded family layout
+//   vecK    VecEnv, B*K instances, K threads (reported per core = per thread)
+// Output: a header (CPU, cores, compiler, build), then one fixed-width row per
+// task: env-steps/s and agent-steps/s (per core) for each measurement.
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "CLI/CLI.hpp"
+#include "absl/strings/match.h"
+#include "absl/strings/str_format.h"
+#include "envs/common/rng.h"
+#include "envs/core/family_layout.h"
+#include "envs/core/vec_env.h"
+#include "envs/registry/registry.h"
+
+namespace mtmarl::envs {
+namespace {
+
+// CPU seconds of the calling thread / of the whole process. Rates are per
+// CPU-second, so they are per core and unaffected by time-sharing on a busy
+// machine (only the wall-clock column of vecK is not).
+double ThreadCpu() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+double ProcessCpu() {
+  timespec ts;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+std::string CpuModel() {
+  std::ifstream f("/proc/cpuinfo");
+  std::string line;
+  while (std::getline(f, line)) {
+    if (absl::StartsWith(line, "model name")) {
+      const size_t colon = line.find(':');
+      if (colon != std::string::npos) return line.substr(colon + 2);
+    }
+  }
+  return "unknown";
+}
+
+// Picks a random legal action per agent row of `masks` (row width a).
+inline void RandomLegal(const uint8_t* masks, int agents, int a, Rng& rng,
+                        int32_t* out) {
+  for (int i = 0; i < agents; ++i) {
+    const uint8_t* m = masks + static_cast<size_t>(i) * a;
+    int legal = 0;
+    for (int k = 0; k < a; ++k) legal += m[k];
+    int pick = static_cast<int>(rng.Below(static_cast<uint64_t>(legal)));
+    int32_t act = 0;
+    for (int k = 0; k < a; ++k) {
+      if (m[k] && pick-- == 0) {
+        act = k;
+        break;
+      }
+    }
+    out[i] = act;
+  }
+}
+
+struct Rate {
+  double env_steps_per_s = 0;
+  double agent_steps_per_s = 0;
+  double wall_agent_steps_per_s = 0;  // total over threads, wall clock
+};
+
+Rate BenchRaw(const Task& task, double seconds) {
+  std::unique_ptr<Env> env = task.make_env(1, 0);
+  const EnvSpec& s = env->spec();
+  std::vector<float> obs(static_cast<size_t>(s.num_agents) * s.obs_dim),
+      rewards(s.num_agents);
+  std::vector<uint8_t> masks(static_cast<size_t>(s.num_agents) * s.num_actions);
+  std::vector<int32_t> actions(s.num_agents);
+  Rng rng(2);
+  env->WriteActionMasks(absl::MakeSpan(masks));
+  int64_t steps = 0;
+  const double start = ThreadCpu();
+  double elapsed = 0;
+  while (elapsed < seconds) {
+    for (int k = 0; k < 1000; ++k) {
+      RandomLegal(masks.data(), s.num_agents, s.num_actions, rng,
+                  actions.data());
+      StepResult r;
+      env->Step(actions, absl::MakeSpan(rewards), &r);
+      if (r.terminated || r.truncated) env->Reset();
+      env->WriteObservations(absl::MakeSpan(obs));
+      env->WriteActionMasks(absl::MakeSpan(masks));
+    }
+    steps += 1000;
+    elapsed = ThreadCpu() - start;
+  }
+  return {steps / elapsed, steps * s.num_agents / elapsed, 0};
+}
+
+Rate BenchVec(const Task& task, int batch, int threads, double seconds) {
+  std::vector<const Task*> family = TasksOf(task.family);
+  FamilyLayout layout = *FamilyLayout::Create(family, true);
+  VecEnvConfig config;
+  config.seed = 3;
+  config.num_threads = threads;
+  const int b_total = batch * threads;
+  std::vector<const Task*> inst(b_total, &task);
+  std::unique_ptr<VecEnv> vec = *VecEnv::Create(layout, inst, config);
+  const int n = layout.max_agents(), w = layout.obs_width(),
+            a = layout.max_actions();
+  std::vector<float> obs(static_cast<size_t>(b_total) * n * w),
+      rewards(b_total * n), team(b_total);
+  std::vector<uint8_t> masks(static_cast<size_t>(b_total) * n * a),
+      term(b_total), trunc(b_total);
+  VecStepBuffers out{absl::MakeSpan(obs),     absl::MakeSpan(masks),
+                     absl::MakeSpan(rewards), absl::MakeSpan(team),
+                     absl::MakeSpan(term),    absl::MakeSpan(trunc)};
+  vec->ResetAll(out);
+  std::vector<int32_t> actions(static_cast<size_t>(b_total) * n);
+  Rng rng(4);
+  int64_t steps = 0;
+  const double start = ProcessCpu();
+  const auto wall_start = std::chrono::steady_clock::now();
+  double elapsed = 0;
+  while (elapsed < seconds * threads) {
+    for (int k = 0; k < 20; ++k) {
+      // Actions are drawn on the calling thread (as a sampler would).
+      RandomLegal(masks.data(), b_total * n, a, rng, actions.data());
+      vec->Step(actions, out);
+    }
+    steps += 20;
+    elapsed = ProcessCpu() - start;
+  }
+  const double wall = std::chrono::duration<double>(
+                          std::chrono::steady_clock::now() - wall_start)
+                          .count();
+  const double env_steps =
+      static_cast<double>(steps) * b_total / elapsed;  // per CPU-second
+  return {env_steps, env_steps * task.spec.num_agents,
+          static_cast<double>(steps) * b_total * task.spec.num_agents / wall};
+}
+
+std::string Si(double v) {
+  if (v >= 1e9) return absl::StrFormat("%.2fG", v / 1e9);
+  if (v >= 1e6) return absl::StrFormat("%.2fM", v / 1e6);
+  if (v >= 1e3) return absl::StrFormat("%.1fk", v / 1e3);
+  return absl::StrFormat("%.0f", v);
+}
+
+int Main(int argc, char** argv) {
+  CLI::App app{"env_bench: env-steps/s and agent-steps/s per core"};
+  double seconds = 0.5;
+  std::string filter;
+  int batch = 64;
+  int threads =
+      static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  bool all = false;
+  app.add_option("--seconds", seconds, "Seconds per measurement");
+  app.add_option("--filter", filter, "Only tasks whose name contains this");
+  app.add_option("--batch", batch, "VecEnv instances per thread");
+  app.add_option("--threads", threads, "Threads for the vecK measurement");
+  app.add_flag("--all", all, "Test tasks too (default: train tasks only)");
+  CLI11_PARSE(app, argc, argv);
+  if (seconds <= 0 || batch < 1 || threads < 1) {
+    std::cerr << "env_bench: error: --seconds, --batch and --threads must be "
+                 "positive\n";
+    return 2;
+  }
+  std::printf(
+      "env_bench: random legal actions, obs + masks written every step, "
+      "auto-reset\n");
+  std::printf("CPU:       %s (%u hardware threads)\n", CpuModel().c_str(),
+              std::thread::hardware_concurrency());
+  std::printf("Compiler:  %s, %s build\n", __VERSION__,
+#ifdef NDEBUG
+              "optimised (NDEBUG)"
+#else
+              "debug (asserts on)"
+#endif
+  );
+  std::printf(
+      "Settings:  %.2f s per measurement, VecEnv batch %d per thread, vecK = "
+      "%d threads\n",
+      seconds, batch, threads);
+  std::printf(
+      "Rates per core = per CPU-second (thread CPU time for raw, process CPU "
+      "time for vec).\n"
+      "env = env-steps/s, agt = agent-steps/s; 'vecK wall' = total "
+      "agent-steps/s, wall clock.\n\n");
+  std::printf("%-26s %3s | %9s %9s | %9s %9s | %9s %9s %10s\n", "task", "N",
+              "raw env", "raw agt", "vec1 env", "vec1 agt", "vecK env",
+              "vecK agt", "vecK wall");
+  std::printf("%s\n", std::string(26 + 4 + 3 * 22 + 11, '-').c_str());
+  for (const Task& t : AllTasks()) {
+    if (!all && t.split != Split::kTrain) continue;
+    if (!filter.empty() && !absl::StrContains(t.name, filter)) continue;
+    const Rate raw = BenchRaw(t, seconds);
+    const Rate v1 = BenchVec(t, batch, 1, seconds);
+    const Rate vk = BenchVec(t, batch, threads, seconds);
+    std::printf(
+        "%-26s %3d | %9s %9s | %9s %9s | %9s %9s %10s\n", t.name.c_str(),
+        t.spec.num_agents, Si(raw.env_steps_per_s).c_str(),
+        Si(raw.agent_steps_per_s).c_str(), Si(v1.env_steps_per_s).c_str(),
+        Si(v1.agent_steps_per_s).c_str(), Si(vk.env_steps_per_s).c_str(),
+        Si(vk.agent_steps_per_s).c_str(),
+        Si(vk.wall_agent_steps_per_s).c_str());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mtmarl::envs
+
+int main(int argc, char** argv) { return mtmarl::envs::Main(argc, argv); }
