@@ -164,6 +164,12 @@ void ConnectorEnv::Configure(const ConnectorConfig& config) {
   block_f_.assign(cells, 1.f);
   target_f_.assign(cells, 1.f);
   claim_.assign(cells, -1);
+  row_of_.resize(cells);
+  col_of_.resize(cells);
+  for (size_t i = 0; i < cells; ++i) {
+    row_of_[i] = static_cast<int16_t>(static_cast<int>(i) / pw_ - pad_);
+    col_of_[i] = static_cast<int16_t>(static_cast<int>(i) % pw_ - pad_);
+  }
   walk_parent_.assign(cells, -1);
   scratch_.clear();
   scratch_.reserve(static_cast<size_t>(g_) * g_);
@@ -470,18 +476,20 @@ void ConnectorEnv::WriteObservations(absl::Span<float> out) const {
   const float* target_plane = target_f_.data();
   const int* pos = pos_.data();
   const int* target = target_.data();
-  const int n = n_, pw = pw_, pad = pad_, fov = fov_, win = win_;
+  const int16_t* row_of = row_of_.data();
+  const int16_t* col_of = col_of_.data();
+  const int n = n_, pw = pw_, fov = fov_, win = win_;
   for (int k = 0; k < n; ++k) {
     float* row = out.data() + static_cast<size_t>(k) * dim;
     const int head = pos[k];
-    const int hr = head / pw - pad, hc = head % pw - pad;
+    const int hr = row_of[head], hc = col_of[head];
     row[0] = static_cast<float>(hr) * inv_area;
     row[1] = static_cast<float>(hc) * inv_area;
     const bool is_connected = head == target[k];
     int tr = 0, tc = 0;
     if (!is_connected) {
-      tr = target[k] / pw - pad;
-      tc = target[k] % pw - pad;
+      tr = row_of[target[k]];
+      tc = col_of[target[k]];
     }
     row[2] = static_cast<float>(tr) * inv_area;
     row[3] = static_cast<float>(tc) * inv_area;

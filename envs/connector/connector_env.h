@@ -202,10 +202,12 @@ class ConnectorEnv : public Env {
   std::vector<uint8_t> done_;              // [N]
   std::vector<uint8_t> connected_before_, connected_after_;  // [N] step scratch
   std::vector<int> proposal_;  // [N] step scratch: target cell or -1
-  std::vector<int16_t>
-      claim_;  // padded; -1 = unclaimed (step/generator scratch)
+  // Padded; -1 = unclaimed (step/generator scratch).
+  std::vector<int16_t> claim_;
+  // Padded index -> grid row / col (avoids divisions in the observation).
+  std::vector<int16_t> row_of_, col_of_;
   std::vector<int> walk_parent_;  // padded; previous cell of the generator walk
-  std::vector<int> scratch_;      // generator scratch (empty cells)
+  std::vector<int> scratch_;      // generator scratch (cells, walkers)
   bool has_solution_ = false;
   int step_count_ = 0;
   bool terminal_ = false;

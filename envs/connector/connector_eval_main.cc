@@ -70,12 +70,17 @@ int main(int argc, char** argv) {
   int episodes = 320;
   uint64_t seed = 0;
   bool with_random = true;
+  double quality = 1.0;
   app.add_option("--tasks", tasks_flag,
                  "comma-separated scenarios (e.g. 12x12x4a) or 'all'");
   app.add_option("--episodes", episodes, "episodes per task and policy")
       ->check(CLI::PositiveNumber);
   app.add_option("--seed", seed, "env seed");
   app.add_flag("!--no-random", with_random, "skip the random policy");
+  app.add_option(
+         "--quality", quality,
+         "evaluate MakeQualityPolicy(expert, q) instead of the pure expert")
+      ->check(CLI::Range(0.0, 1.0));
   CLI11_PARSE(app, argc, argv);
 
   const std::vector<Task> all = ConnectorTasks();
@@ -101,11 +106,16 @@ int main(int argc, char** argv) {
   std::printf("%-22s %-6s %-7s %9s %7s %10s %9s %8s\n", "task", "split",
               "policy", "return", "sem", "connected", "length", "secs");
   for (const Task* task : selected) {
-    auto expert = task->make_expert();
+    std::unique_ptr<Policy> expert = task->make_expert();
+    std::string label = "expert";
+    if (quality < 1.0) {
+      expert = MakeQualityPolicy(std::move(expert), quality);
+      label = "q=" + std::to_string(quality).substr(0, 4);
+    }
     const auto e = Evaluate(*task, *expert, episodes, seed);
     std::printf("%-22s %-6s %-7s %9.4f %7.4f %10.4f %9.1f %8.2f\n",
-                task->name.c_str(), SplitName(task->split), "expert", e.mean,
-                e.sem, e.connected, e.length, e.seconds);
+                task->name.c_str(), SplitName(task->split), label.c_str(),
+                e.mean, e.sem, e.connected, e.length, e.seconds);
     if (with_random) {
       auto random = MakeRandomPolicy();
       const auto r = Evaluate(*task, *random, episodes, seed);
