@@ -411,6 +411,8 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
     manifest.checkpoints.push_back(cp);
 
     ASSIGN_OR_RETURN(nlohmann::json writer_state, writer->Commit());
+    // The rollout's chunks are durable before the state that claims them.
+    RETURN_IF_ERROR(SyncFilesystem(partial));
     nlohmann::json cps = nlohmann::json::array();
     for (const CheckpointStats& c : manifest.checkpoints) {
       cps.push_back({{"rollout", c.rollout},
@@ -456,6 +458,7 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
           .count();
 
   RETURN_IF_ERROR(writer->Finish(&manifest));
+  RETURN_IF_ERROR(SyncFilesystem(partial));
   RETURN_IF_ERROR(RemoveAll(partial + "/" + kStateFile));
   RETURN_IF_ERROR(RemoveAll(partial + "/" + kPartialMarker));
   if (Exists(out)) {

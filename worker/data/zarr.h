@@ -82,9 +82,14 @@ absl::StatusOr<std::string> EncodeChunk(Compressor compressor, int level,
 absl::Status DecodeChunk(Compressor compressor, absl::string_view stored,
                          void* raw, size_t size, const std::string& where);
 
+// Flushes the filesystem holding `dir` to stable storage (syncfs): the
+// durability point after a batch of chunk writes.
+absl::Status SyncFilesystem(const std::string& dir);
+
 // Streams rows into `<dir>/` (the array's directory): each full chunk is
-// encoded and written atomically as soon as it fills. Owns the partial last
-// chunk in memory. Not thread-safe.
+// encoded and written as soon as it fills (temp file + rename, so never seen
+// half-written; not fsync'ed per chunk: call SyncFilesystem at durability
+// points). Owns the partial last chunk in memory. Not thread-safe.
 class ArrayWriter {
  public:
   // `meta.shape[0]` is ignored (rows are counted as they are appended).
