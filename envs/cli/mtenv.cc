@@ -118,7 +118,17 @@ absl::StatusOr<std::unique_ptr<Env>> EnvFromScenario(const json& scenario,
           absl::StrCat("field 'family': unknown or unbuilt family '", family,
                        "' (known: ", absl::StrJoin(Families(), ", "), ")"));
     }
+    // The task whose config equals the scenario's (families may require the
+    // env's config to match), else the family's first task.
     t = tasks[0];
+    if (auto it = scenario.find("config"); it != scenario.end()) {
+      for (const Task* c : tasks) {
+        if (c->config == *it) {
+          t = c;
+          break;
+        }
+      }
+    }
   }
   std::unique_ptr<Env> env = t->make_env(0, 0);
   RETURN_IF_ERROR(env->FromJson(scenario));
