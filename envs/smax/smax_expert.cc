@@ -80,6 +80,12 @@ class SmaxExpert : public Policy {
     // An ally fires during this step iff its cooldown reaches 0 within it.
     const float fire_window = dt * static_cast<float>(ticks - 1);
     for (int e = 0; e < n + m; ++e) planned_[e] = 0.f;
+    float front_d = std::numeric_limits<float>::max(), back_d = 0.f;
+    for (int a = 0; a < n; ++a) {
+      if (!s->alive(a)) continue;
+      front_d = std::min(front_d, Dist(*s, a, target));
+      back_d = std::max(back_d, Dist(*s, a, target));
+    }
     PredictEnemyFire(*s, fire_window);
     for (int a = 0; a < n; ++a) {
       if (!s->alive(a)) continue;
@@ -126,6 +132,17 @@ class SmaxExpert : public Policy {
         continue;
       }
       if (!config_.advance) continue;
+      // Advance as a line: an ally in the front rank (within advance_slack
+      // of the closest ally's distance to the target) waits for the others,
+      // unless the whole team is in the front rank; a lone runner in front
+      // would be every enemy's closest target.
+      if (config_.advance_slack > 0.f) {
+        const float da = Dist(*s, a, target);
+        if (da <= front_d + config_.advance_slack &&
+            back_d - front_d > config_.advance_slack) {
+          continue;
+        }
+      }
       const int dir = BestDirection(*s, a, s->x(target) - s->x(a),
                                     s->y(target) - s->y(a), step_len);
       if (dir >= 0) actions[a] = dir;

@@ -9,10 +9,12 @@
 //      allies' centroid).
 //   3. Per ally: attack the team target if it is in range; else attack the
 //      weakest enemy in range; else move in the cardinal direction that
-//      closes on the team target. With `allocate`, allies whose weapon fires
-//      during this step (cooldown <= 7 ticks) are split so that the shots
-//      planned on an enemy do not exceed its health (no overkill, no idle
-//      shooter once the target dies mid-step).
+//      closes on the team target, as a line: an ally whose distance to the
+//      target is within advance_slack of the closest ally's waits for the
+//      others (unless all are that close), so nobody runs ahead alone. With
+//      `allocate`, allies whose weapon fires during this step (cooldown <= 7
+//      ticks) are split so that the shots planned on an enemy do not exceed its
+//      health (no overkill, no idle shooter once the target dies mid-step).
 //   4. Refinements (`retreat_hurt`): the expert predicts each heuristic
 //      enemy's target this step (sticky target if still shootable, else the
 //      closest shootable ally) and whether it can fire; an ally that is
@@ -39,7 +41,9 @@ struct SmaxExpertConfig {
   bool retreat_hurt = true;     // refinement: hurt, targeted allies step back
   float retreat_health = 27.f;  // "hurt" = health <= this (3 marine shots)
   float wall_margin = 2.f;      // never move to within this of the border
-  bool advance = true;   // false: never move toward the target, only hold/shoot
+  bool advance = true;  // false: never move toward the target, only hold/shoot
+  float advance_slack = 0.75f;  // advance as a line: the front rank (within
+                                // this of the closest ally) waits (0 = off)
   bool allocate = true;  // split ready shooters so that no shot is overkill
 };
 

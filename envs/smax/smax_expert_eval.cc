@@ -5,7 +5,8 @@
 //   smax_expert_eval [--episodes 320] [--seed 1] [--task 10m_vs_11m]
 //                    [--no-retreat] [--no-advance] [--wall-margin 2]
 //                    [--retreat-health 27] [--no-allocate]
-//                    [--gather-radius 1] [--head] [--render]
+//                    [--gather-radius 1] [--advance-slack 0.75] [--head]
+//                    [--render]
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -109,6 +110,8 @@ int Main(int argc, char** argv) {
       ec.allocate = false;
     } else if (arg == "--gather-radius") {
       ec.gather_radius = std::atof(next());
+    } else if (arg == "--advance-slack") {
+      ec.advance_slack = std::atof(next());
     } else if (arg == "--render") {
       render = true;
     } else if (arg == "--head") {
