@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "envs/common/status_matchers.h"
+#include "envs/core/alloc_counter_for_test.h"
 #include "envs/core/toy_env_for_test.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -191,6 +192,27 @@ TEST_F(VecEnvTest, ResetAllReseeds) {
     runs.push_back(ends);
   }
   EXPECT_EQ(runs[0], runs[1]);
+}
+
+TEST_F(VecEnvTest, StepsWithoutHeapAllocation) {
+  {
+    alloc_test::AllocationCounter check;  // the counter itself works
+    void* p = ::operator new(16);
+    ::operator delete(p);
+    ASSERT_EQ(check.count(), 1);
+  }
+  for (int threads : {1, 3}) {
+    auto vec = Make(6, threads);
+    Buffers buf(layout_, 6);
+    vec->ResetAll(buf.View());
+    std::vector<int32_t> actions(6 * layout_.max_agents());
+    alloc_test::AllocationCounter counter;
+    for (int step = 0; step < 100; ++step) {  // includes many auto-resets
+      Actions(step, &actions);
+      vec->Step(actions, buf.View());
+    }
+    EXPECT_EQ(counter.count(), 0) << threads << " threads";
+  }
 }
 
 TEST_F(VecEnvTest, RejectsTasksOutsideTheLayout) {

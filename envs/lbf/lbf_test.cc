@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "envs/common/status_matchers.h"
+#include "envs/core/alloc_counter_for_test.h"
 #include "envs/lbf/lbf_expert.h"
 #include "envs/lbf/lbf_tasks.h"
 #include "gmock/gmock.h"
@@ -328,6 +329,26 @@ TEST(LbfRuleTest, ObservationIsRelativeToTheClippedWindowOrigin) {
   const std::vector<float> obs = Obs(*env, 0);
   EXPECT_THAT(std::vector<float>(obs.begin(), obs.begin() + 3),
               ElementsAre(-1, -1, 0));
+}
+
+TEST(LbfRuleTest, StepResetAndWritesDoNotAllocate) {
+  const Task t = LbfTasks()[8];
+  auto env = t.make_env(5, 0);
+  std::vector<float> obs(t.spec.num_agents * t.spec.obs_dim),
+      rewards(t.spec.num_agents);
+  std::vector<uint8_t> mask(t.spec.num_agents * kLbfNumActions);
+  std::vector<int32_t> actions(t.spec.num_agents);
+  Rng rng(6);
+  alloc_test::AllocationCounter counter;
+  for (int step = 0; step < 1000; ++step) {
+    for (auto& a : actions) a = static_cast<int32_t>(rng.Below(kLbfNumActions));
+    StepResult r;
+    env->Step(actions, absl::MakeSpan(rewards), &r);
+    if (r.terminated || r.truncated) env->Reset();
+    env->WriteObservations(absl::MakeSpan(obs));
+    env->WriteActionMasks(absl::MakeSpan(mask));
+  }
+  EXPECT_EQ(counter.count(), 0);
 }
 
 TEST(LbfGeneratorTest, DrawsValidEpisodes) {
