@@ -574,6 +574,46 @@ absl::Status CmdJobs(Cli& cli, const std::string& sweep,
   return absl::OkStatus();
 }
 
+absl::Status CmdJob(Cli& cli, const std::string& job) {
+  v1::GetJobRequest req;
+  req.set_job_id(job);
+  v1::JobDetail d;
+  CALL_OR_RETURN(
+      cli.Call(&v1::Coordinator::Stub::GetJob, req, &d, "job " + job));
+  if (cli.Json()) {
+    std::cout << ProtoJson(d) << "\n";
+    return absl::OkStatus();
+  }
+  const v1::Job& j = d.job();
+  std::cout << fmt::format("job {}  {}  {}  queue {}  attempt {}  worker {}\n",
+                           j.id(), KindName(j.kind()), StateName(j.state()),
+                           j.queue(), j.attempt(),
+                           j.worker_id().empty() ? "-" : j.worker_id());
+  if (!j.axes_json().empty())
+    std::cout << "axes: " << AxesText(j.axes_json()) << "\n";
+  if (!j.message().empty()) std::cout << "message: " << j.message() << "\n";
+  if (j.depends_on_size())
+    std::cout << "depends on: " << absl::StrJoin(j.depends_on(), " ") << "\n";
+  Table at;
+  at.columns = {"attempt",    "worker",   "outcome",
+                "started_ms", "ended_ms", "message"};
+  for (const auto& a : d.attempts()) {
+    at.AddRow({a.attempt(), a.worker_id(), v1::AttemptOutcome_Name(a.outcome()),
+               a.started_at_ms(), a.ended_at_ms(), a.message()});
+  }
+  std::cout << "\n";
+  cli.Print(at);
+  if (d.outputs_size()) {
+    Table ot;
+    ot.columns = {"output", "digest", "size"};
+    for (const auto& o : d.outputs())
+      ot.AddRow({o.name(), o.digest(), o.size_bytes()});
+    std::cout << "\n";
+    cli.Print(ot);
+  }
+  return absl::OkStatus();
+}
+
 absl::Status CmdLogs(Cli& cli, const std::string& job, int attempt,
                      bool follow) {
   int64_t after = 0;
@@ -937,8 +977,13 @@ absl::Status CmdUp(Cli& cli, const std::string& data_dir, int cpu, int gpu,
     ctx->set_wait_for_ready(true);
     v1::GetServerInfoRequest req;
     v1::ServerInfo info;
-    return (*conn)->Convert(stub->GetServerInfo(ctx.get(), req, &info),
-                            "probe");
+    const grpc::Status st = stub->GetServerInfo(ctx.get(), req, &info);
+    // A coordinator that demands a token is up: later calls need the token.
+    if (st.error_code() == grpc::StatusCode::UNAUTHENTICATED ||
+        st.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
+      return absl::OkStatus();
+    }
+    return (*conn)->Convert(st, "probe");
   };
   (void)timeout;
   auto info = StartLocalCluster(config, probe);
@@ -1074,8 +1119,14 @@ See docs/cli.md.)");
   jobs->add_option("--kind", kinds, "comma list of collect, train, eval");
   jobs->callback(run([&] { return CmdJobs(cli, sweep, states, kinds); }));
 
-  // logs
+  // job
   std::string job;
+  auto* job_cmd =
+      app.add_subcommand("job", "one job: state, attempts, outputs");
+  job_cmd->add_option("id", job, "job id")->required();
+  job_cmd->callback(run([&] { return CmdJob(cli, job); }));
+
+  // logs
   int attempt = 0;
   bool follow = false;
   auto* logs = app.add_subcommand("logs", "a job's log lines");

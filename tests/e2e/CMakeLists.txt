@@ -1,0 +1,16 @@
+# tests/e2e: real processes (mtctl, mtcoord, mtworker), real sockets on
+# 127.0.0.1, real SQLite. Registered only when the programs are built; the
+# pipeline suite also needs an mtworker that runs train and eval jobs.
+if(TARGET mtctl AND TARGET mtcoord AND TARGET mtworker)
+  mtmarl_cc_library(NAME mtmarl_e2e_util SRCS e2e_util.cc HDRS e2e_util.h
+    DEPS mtmarl_common nlohmann_json::nlohmann_json)
+  mtmarl_cc_test(NAME e2e_local_cluster_test SRCS local_cluster_e2e_test.cc
+    DEPS mtmarl_e2e_util mtmarl_ctl_core LABELS integration TIMEOUT 300)
+  add_dependencies(e2e_local_cluster_test mtctl mtcoord mtworker)
+  get_property(runs_train GLOBAL PROPERTY MTMARL_WORKER_RUNS_TRAIN)
+  if(runs_train)
+    mtmarl_cc_test(NAME e2e_pipeline_test SRCS pipeline_e2e_test.cc
+      DEPS mtmarl_e2e_util mtmarl_ctl_core LABELS integration TIMEOUT 600)
+    add_dependencies(e2e_pipeline_test mtctl mtcoord mtworker)
+  endif()
+endif()
