@@ -11,6 +11,7 @@
 #include "envs/common/file_util.h"
 #include "envs/common/logging.h"
 #include "envs/common/status_matchers.h"
+#include "envs/registry/registry.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "worker/data/dataset.h"
@@ -235,6 +236,32 @@ TEST_F(CollectTest, StatsAgreeWithTheCollector) {
   const nlohmann::json j = StatsToJson(st);
   EXPECT_EQ(j["subsets"]["high"]["episodes"], 6);
   EXPECT_THAT(StatsToTable(st), HasSubstr("toy/d"));
+}
+
+// The collector reuses one env per worker thread (Seed + Reset); the data
+// must not depend on which thread ran which episode for any real family.
+TEST_F(CollectTest, RegisteredFamiliesAreDeterministicAcrossThreadCounts) {
+  for (const std::string& family : envs::Families()) {
+    const std::vector<const envs::Task*> tasks =
+        envs::TasksOf(family, envs::Split::kTrain);
+    if (tasks.empty()) continue;
+    SCOPED_TRACE(tasks[0]->name);
+    CollectConfig c1 = Config(tasks[0]->name, family + "_1");
+    c1.resolve_task = {};  // the registry
+    c1.rollouts = 2;
+    c1.episodes_per_rollout = 3;
+    c1.reference_episodes = 2;
+    c1.chunk_target_bytes = 1 << 16;
+    c1.threads = 1;
+    CollectConfig c2 = c1;
+    c2.out_dir = tmp_ + "/" + family + "_2";
+    c2.threads = 2;
+    ASSERT_OK_AND_ASSIGN(CollectSummary s1, CollectDataset(c1));
+    ASSERT_OK_AND_ASSIGN(CollectSummary s2, CollectDataset(c2));
+    EXPECT_EQ(s1.manifest.timesteps, s2.manifest.timesteps);
+    EXPECT_EQ(s1.manifest.chunk_sha256, s2.manifest.chunk_sha256);
+    EXPECT_EQ(s1.manifest.task_config, tasks[0]->config);
+  }
 }
 
 TEST(StatsSummaryTest, QuantilesInterpolateLikeNumpy) {
