@@ -21,8 +21,9 @@ namespace mtmarl::envs {
 
 class FamilyLayout {
  public:
-  // REQUIRES nothing; INVALID_ARGUMENT if `tasks` is empty, mixes families, or
-  // their block lists disagree in names/widths.
+  // REQUIRES nothing; INVALID_ARGUMENT if `tasks` is empty, mixes families,
+  // lists a task twice, or their block lists disagree in names/widths/pads, or
+  // a task's blocks do not cover its obs_dim.
   static absl::StatusOr<FamilyLayout> Create(
       absl::Span<const Task* const> tasks, bool with_agent_id = true);
 
