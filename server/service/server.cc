@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <cstring>
+#include <unordered_map>
 
 #include "absl/strings/str_cat.h"
 #include "envs/common/file_util.h"
@@ -337,13 +338,29 @@ class Services final : public v1::Coordinator::Service,
     return absl::OkStatus();
   }
 
+  // Worker rows are refreshed at most every min(1 s, TTL/4) per worker (the
+  // heartbeat itself is the lease's write), which halves the writes per beat.
+  bool ShouldTouch(const std::string& worker_id, bool draining, int64_t now) {
+    const int64_t every = std::min<int64_t>(1000, config_.lease_ttl_ms / 4);
+    std::lock_guard<std::mutex> lock(touch_mu_);
+    auto& entry = last_touch_[worker_id];
+    if (entry.first != 0 && now - entry.first < every &&
+        entry.second == draining)
+      return false;
+    entry = {now, draining};
+    return true;
+  }
+
   // ------------------------------------------------------------ WorkerService
   grpc::Status Synchronize(grpc::ServerContext* ctx,
                            const v1::SynchronizeRequest* req,
                            v1::SynchronizeResponse* out) override {
     return Handle("Synchronize", ctx, Role::kWorker, [&]() -> absl::Status {
       store::Store* st = store();
-      RETURN_IF_ERROR(st->TouchWorker(req->worker(), req->draining()));
+      if (ShouldTouch(req->worker().worker_id(), req->draining(), st->Now()) ||
+          req->worker().worker_id().empty()) {
+        RETURN_IF_ERROR(st->TouchWorker(req->worker(), req->draining()));
+      }
       if (req->has_lease() && !req->lease().job_id().empty()) {
         ASSIGN_OR_RETURN(v1::JobState state,
                          st->Heartbeat(req->lease(), req->progress()));
@@ -578,6 +595,8 @@ class Services final : public v1::Coordinator::Service,
   std::atomic<store::Store*> store_{nullptr};
   std::unique_ptr<artifacts::BlobStore> blobs_;
   std::atomic<bool> draining_{false};
+  std::mutex touch_mu_;
+  std::unordered_map<std::string, std::pair<int64_t, bool>> last_touch_;
 };
 
 // ---------------------------------------------------------------- server

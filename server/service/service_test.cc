@@ -3,6 +3,7 @@
 // (heartbeat 100 ms, TTL 400 ms) and bounded waits, never fixed sleeps as
 // assertions.
 #include <chrono>
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <thread>
@@ -237,6 +238,38 @@ TEST_F(ServiceTest, AuthOffOnLoopbackAndRefusedBeyondIt) {
   EXPECT_THAT(
       CoordServer::Start(open),
       StatusIs(absl::StatusCode::kFailedPrecondition, HasSubstr("clear text")));
+}
+
+TEST_F(ServiceTest, TlsAndMutualTls) {
+  const std::string key = dir_ + "/key.pem", cert = dir_ + "/cert.pem";
+  const std::string cmd =
+      "openssl req -x509 -newkey rsa:2048 -nodes -keyout " + key + " -out " +
+      cert +
+      " -days 1 -subj /CN=localhost -addext "
+      "subjectAltName=DNS:localhost,IP:127.0.0.1 >/dev/null 2>&1";
+  if (std::system(cmd.c_str()) != 0)
+    GTEST_SKIP() << "openssl CLI not available";
+  ServerConfig c = Config();
+  c.tls_cert_file = cert;
+  c.tls_key_file = key;
+  c.tls_client_ca_file = cert;  // self-signed: the cert is its own CA
+  c.require_client_cert = true;
+  StartServer(c);
+  coord::ClientConfig cc;
+  cc.address = server_->address();
+  cc.ca_file = cert;
+  cc.deadline_ms = 5000;
+  ASSERT_OK_AND_ASSIGN(auto no_cert, coord::CoordClient::Create(cc));
+  EXPECT_THAT(no_cert->GetServerInfo(),
+              StatusIs(absl::StatusCode::kUnavailable));
+  cc.client_cert_file = cert;
+  cc.client_key_file = key;
+  ASSERT_OK_AND_ASSIGN(auto with_cert, coord::CoordClient::Create(cc));
+  EXPECT_OK(with_cert->GetServerInfo());
+  // A plaintext client cannot talk to a TLS server.
+  EXPECT_THAT(Client()->GetServerInfo(),
+              StatusIs(absl::StatusCode::kUnavailable,
+                       HasSubstr("is down or unreachable")));
 }
 
 TEST_F(ServiceTest, SecondCoordinatorOnTheSameDataDirIsRefused) {

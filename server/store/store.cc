@@ -1888,116 +1888,135 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
       }
     }
   }
-  for (const auto& g : group_by) {
-    for (char c : g) {
-      if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' ||
-            c == '.' || c == '-')) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("group_by: invalid axis name '", g, "'"));
-      }
+  // Axis filters, parsed once.
+  std::vector<std::pair<std::string, json>> wheres;
+  for (const auto& w : request.where()) {
+    json v = json::parse(w.second, nullptr, false);
+    if (v.is_discarded()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("where['", w.first, "'] = '", w.second,
+                       "' is not a JSON value (quote strings)"));
     }
+    wheres.emplace_back(w.first, v);
   }
-  // Per-run values: one row per (eval job, metric[, task]).
+  // Per-run values: one row per (eval job, metric[, task]), averaged over
+  // tasks unless by_task. Aggregation over runs happens below, parsing each
+  // job's axes once.
+  const bool by_task = request.by_task() || request.raw();
   std::string where = " WHERE 1=1";
-  if (!sweep_id.empty())
+  if (!sweep_id.empty()) {
     where +=
         " AND r.job_id IN (SELECT job_id FROM sweep_jobs WHERE sweep_id=?1)";
+  }
   if (!request.metric().empty()) where += " AND r.metric = ?2";
   if (!request.split().empty()) where += " AND r.split = ?3";
-  if (!request.env().empty())
-    where += " AND json_extract(j.payload, '$.env') = ?4";
-  int param = 10;
-  std::vector<std::pair<std::string, std::string>> wheres(
-      request.where().begin(), request.where().end());
-  std::sort(wheres.begin(), wheres.end());
-  for (const auto& w : wheres) {
-    where += absl::StrCat(" AND json_extract(j.axes, ?", param,
-                          ") IS json_extract(?", param + 1, ", '$')");
-    param += 2;
-  }
-  const bool by_task = request.by_task() || request.raw();
-  std::string inner = absl::StrCat(
-      "SELECT r.job_id AS job_id, r.metric AS metric, ",
+  std::string sql = absl::StrCat(
+      "SELECT a.job_id, a.metric, a.task, a.split, a.v, j.axes, "
+      "json_extract(j.payload, "
+      "'$.env') FROM (SELECT r.job_id AS job_id, r.metric AS metric, ",
       by_task ? "r.task" : "''", " AS task, ", by_task ? "r.split" : "''",
-      " AS split, AVG(r.value) AS v, j.axes AS axes FROM results r JOIN jobs j "
-      "ON j.id = "
-      "r.job_id",
-      where, " GROUP BY r.job_id, r.metric", by_task ? ", r.task" : "");
-  std::string sql;
-  std::vector<std::string> key_exprs;
-  for (size_t i = 0; i < group_by.size(); ++i) {
-    key_exprs.push_back(absl::StrCat("json_quote(json_extract(axes, '$.\"",
-                                     group_by[i], "\"'))"));
-  }
-  const int limit = request.limit() <= 0 ? 10000 : request.limit();
-  if (request.raw()) {
-    sql = absl::StrCat("SELECT job_id, metric, task, split, v, axes FROM (",
-                       inner, ") ORDER BY job_id, metric, task LIMIT ", limit);
-  } else {
-    std::string keys =
-        key_exprs.empty() ? "" : absl::StrJoin(key_exprs, ", ") + ", ";
-    sql = absl::StrCat(
-        "SELECT ", keys,
-        "metric, task, split, COUNT(*), AVG(v), "
-        "CASE WHEN COUNT(*) > 1 THEN sqrt(MAX(0.0, (SUM(v*v) - SUM(v)*SUM(v)/"
-        "COUNT(*)) / (COUNT(*) - 1))) ELSE 0 END, MIN(v), MAX(v) FROM (",
-        inner, ") GROUP BY ", keys, "metric, task, split ORDER BY ", keys,
-        "metric, task LIMIT ", limit);
-  }
+      " AS split, AVG(r.value) AS v FROM results r", where,
+      " GROUP BY r.job_id, r.metric", by_task ? ", r.task" : "",
+      ") a JOIN jobs j ON j.id = a.job_id ORDER BY a.job_id");
   ASSIGN_OR_RETURN(Stmt s, db->Prepare(sql));
   if (!sweep_id.empty()) s.Bind(1, sweep_id);
   if (!request.metric().empty()) s.Bind(2, request.metric());
   if (!request.split().empty()) s.Bind(3, request.split());
-  if (!request.env().empty()) s.Bind(4, request.env());
-  param = 10;
-  for (const auto& w : wheres) {
-    s.Bind(param, absl::StrCat("$.\"", w.first, "\""));
-    s.Bind(param + 1, w.second);
-    param += 2;
-  }
+
+  struct Acc {
+    std::vector<std::string> keys;
+    std::string metric, task, split;
+    int64_t n = 0;
+    double mean = 0, m2 = 0, min = 0, max = 0;
+  };
+  std::map<std::string, Acc> groups;
   v1::QueryResultsResponse out;
   for (const auto& g : group_by) out.add_group_by(g);
+  const int limit = request.limit() <= 0 ? 10000 : request.limit();
+  std::string last_job;
+  bool job_ok = false;
+  json axes;
+  std::vector<std::string> key_values;
   int64_t scanned = 0;
   while (true) {
     ASSIGN_OR_RETURN(bool r, s.Step());
     if (!r) break;
-    auto* row = out.add_rows();
-    if (request.raw()) {
-      row->set_job_id(s.Text(0));
-      row->set_metric(s.Text(1));
-      (*row->mutable_key())["task"] = json(s.Text(2)).dump();
-      (*row->mutable_key())["split"] = json(s.Text(3)).dump();
-      row->set_n(1);
-      row->set_mean(s.Double(4));
-      row->set_min(s.Double(4));
-      row->set_max(s.Double(4));
-      json axes = json::parse(s.Text(5), nullptr, false);
-      if (axes.is_object()) {
-        for (auto it = axes.begin(); it != axes.end(); ++it) {
-          (*row->mutable_key())[it.key()] = it.value().dump();
+    const std::string job = s.Text(0);
+    if (job != last_job) {
+      last_job = job;
+      axes = json::parse(s.Text(5), nullptr, false);
+      if (!axes.is_object()) axes = json::object();
+      job_ok = request.env().empty() || s.Text(6) == request.env();
+      for (const auto& w : wheres) {
+        auto it = axes.find(w.first);
+        if (it == axes.end() || !(*it == w.second)) {
+          job_ok = false;
+          break;
         }
       }
-      ++scanned;
+      key_values.clear();
+      for (const auto& g : group_by) {
+        auto it = axes.find(g);
+        key_values.push_back(it == axes.end() ? "null" : it->dump());
+      }
+    }
+    if (!job_ok) continue;
+    const double v = s.Double(4);
+    ++scanned;
+    if (request.raw()) {
+      if (out.rows_size() >= limit) continue;
+      auto* row = out.add_rows();
+      row->set_job_id(job);
+      row->set_metric(s.Text(1));
+      auto& key = *row->mutable_key();
+      key["task"] = json(s.Text(2)).dump();
+      key["split"] = json(s.Text(3)).dump();
+      for (auto it = axes.begin(); it != axes.end(); ++it)
+        key[it.key()] = it.value().dump();
+      row->set_n(1);
+      row->set_mean(v);
+      row->set_min(v);
+      row->set_max(v);
       continue;
     }
-    const int g = static_cast<int>(group_by.size());
-    for (int i = 0; i < g; ++i) {
-      (*row->mutable_key())[group_by[i]] = s.IsNull(i) ? "null" : s.Text(i);
+    std::string gk;
+    for (const auto& k : key_values) absl::StrAppend(&gk, k, "\x1f");
+    absl::StrAppend(&gk, s.Text(1), "\x1f", s.Text(2), "\x1f", s.Text(3));
+    Acc& acc = groups[gk];
+    if (acc.n == 0) {
+      acc.keys = key_values;
+      acc.metric = s.Text(1);
+      acc.task = s.Text(2);
+      acc.split = s.Text(3);
+      acc.min = acc.max = v;
     }
-    row->set_metric(s.Text(g));
+    // Welford.
+    ++acc.n;
+    const double delta = v - acc.mean;
+    acc.mean += delta / acc.n;
+    acc.m2 += delta * (v - acc.mean);
+    acc.min = std::min(acc.min, v);
+    acc.max = std::max(acc.max, v);
+  }
+  for (const auto& kv : groups) {
+    if (out.rows_size() >= limit) break;
+    const Acc& acc = kv.second;
+    auto* row = out.add_rows();
+    for (size_t i = 0; i < group_by.size(); ++i)
+      (*row->mutable_key())[group_by[i]] = acc.keys[i];
     if (by_task) {
-      (*row->mutable_key())["task"] = json(s.Text(g + 1)).dump();
-      (*row->mutable_key())["split"] = json(s.Text(g + 2)).dump();
+      (*row->mutable_key())["task"] = json(acc.task).dump();
+      (*row->mutable_key())["split"] = json(acc.split).dump();
     }
-    row->set_n(static_cast<int32_t>(s.Int(g + 3)));
-    row->set_mean(s.Double(g + 4));
-    row->set_std(s.Double(g + 5));
-    row->set_stderr(row->n() > 0
-                        ? row->std() / std::sqrt(static_cast<double>(row->n()))
-                        : 0);
-    row->set_min(s.Double(g + 6));
-    row->set_max(s.Double(g + 7));
-    scanned += row->n();
+    row->set_metric(acc.metric);
+    row->set_n(static_cast<int32_t>(acc.n));
+    row->set_mean(acc.mean);
+    const double sd =
+        acc.n > 1 ? std::sqrt(std::max(0.0, acc.m2 / (acc.n - 1))) : 0.0;
+    row->set_std(sd);
+    row->set_stderr(acc.n > 0 ? sd / std::sqrt(static_cast<double>(acc.n)) : 0);
+    row->set_min(acc.min);
+    row->set_max(acc.max);
   }
   out.set_values_scanned(scanned);
   return out;

@@ -317,6 +317,17 @@ TEST(SweepTest, OversizedSweepIsRejectedBeforeExpansion) {
                                HasSubstr("more than the limit")));
 }
 
+// With the real task registry (when this build has one), the issue's example
+// validates against the paper's 62 tasks.
+TEST(SweepTest, IssueExampleAgainstTheTaskRegistry) {
+  auto catalog = RegistryTaskCatalog();
+  if (!catalog.ok()) GTEST_SKIP() << catalog.status();
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep sweep,
+                       ParseAndExpandSweep(kIssueSweep, "s.yaml", **catalog));
+  EXPECT_EQ(sweep.cells.size(), 1080);
+  EXPECT_EQ(sweep.num_collect, 15);
+}
+
 TEST(DigestTest, KnownVectors) {
   EXPECT_EQ(Sha256Hex(""),
             "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
