@@ -23,6 +23,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(MTMARL_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(MTMARL_BUILD_BENCHMARKS "Build bench/ binaries" ON)
 option(MTMARL_WITH_TORCH "Build the LibTorch training core and its users" ON)
+option(MTMARL_FUZZ "Build only the libFuzzer targets (clang; tests/reliability/fuzz/run.sh)" OFF)
 option(MTMARL_TRAINING_CORE_ONLY
        "Build only envs, datasets and the training core (for GPU machines without gRPC)" OFF)
 
@@ -113,6 +114,17 @@ function(_mtmarl_maybe_torch TARGET SCOPE USE_TORCH)
     target_precompile_headers(${TARGET} REUSE_FROM mtmarl_torch_pch)
   endif()
 endfunction()
+
+if(MTMARL_FUZZ)
+  # Instrument everything the fuzz targets link; build nothing else.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+  add_subdirectory(envs)
+  add_subdirectory(worker/data)
+  add_subdirectory(server/sweep)
+  add_subdirectory(tests/reliability/fuzz)
+  return()
+endif()
 
 add_subdirectory(envs)
 if(NOT MTMARL_TRAINING_CORE_ONLY)

@@ -21,6 +21,8 @@ PACKAGES=(
   python3-yaml
   # Deploy tests: a live single-node Slurm (deploy/slurm/single-node.sh)
   slurmctld slurmd slurm-client munge
+  # Fuzzing (tests/reliability/fuzz/run.sh): clang with libFuzzer + sanitizer runtimes
+  clang libclang-rt-14-dev
 )
 
 SUDO=""

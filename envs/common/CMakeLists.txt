@@ -3,7 +3,9 @@ mtmarl_cc_library(NAME mtmarl_common
   HDRS status_macros.h logging.h rng.h file_util.h progress.h
   DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json Threads::Threads)
 
-# Test-only helpers (status matchers).
-mtmarl_cc_library(NAME mtmarl_testing HDRS status_matchers.h DEPS mtmarl_common GTest::gmock)
+if(MTMARL_BUILD_TESTS)
+  # Test-only helpers (status matchers).
+  mtmarl_cc_library(NAME mtmarl_testing HDRS status_matchers.h DEPS mtmarl_common GTest::gmock)
+endif()
 
 mtmarl_cc_test(NAME common_test SRCS common_test.cc DEPS mtmarl_common)

@@ -190,8 +190,9 @@ std::string StatsToTable(const DatasetStats& s) {
       "%.4g\n\n",
       s.dir, s.task, s.rollouts, s.all.episodes, s.all.timesteps,
       s.reference_return);
-  const char* header = "%-10s %7s %9s %11s %10s %10s %10s %10s %10s %10s %8s\n";
-  const char* row =
+  static constexpr char header[] =
+      "%-10s %7s %9s %11s %10s %10s %10s %10s %10s %10s %8s\n";
+  static constexpr char row[] =
       "%-10s %7s %9d %11d %10.4g %10.4g %10.4g %10.4g %10.4g %10.4g %8s\n";
   auto norm = [](double x) {
     return std::isfinite(x) ? absl::StrFormat("%.3f", x) : std::string("-");

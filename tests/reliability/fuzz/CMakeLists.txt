@@ -1,0 +1,30 @@
+# R4 fuzz targets (docs/reliability.md). Two builds of the same targets:
+#  - MTMARL_FUZZ=ON (clang): real libFuzzer binaries with ASan + UBSan,
+#    run by tests/reliability/fuzz/run.sh;
+#  - normal builds: each target replays its seed corpus plus deterministic
+#    mutations as a CTest test, so every test run exercises them.
+set(FUZZ_CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/corpus)
+set(FUZZ_TARGETS sweep scenario zarr)
+set(FUZZ_DEPS_sweep mtmarl_sweep)
+set(FUZZ_DEPS_scenario mtmarl_envs)
+set(FUZZ_DEPS_zarr mtmarl_data)
+foreach(t ${FUZZ_TARGETS})
+  if(NOT TARGET ${FUZZ_DEPS_${t}})
+    continue()
+  endif()
+  if(MTMARL_FUZZ)
+    add_executable(${t}_fuzz ${t}_fuzz.cc)
+    target_link_options(${t}_fuzz PRIVATE -fsanitize=fuzzer,address,undefined)
+    set(runtime_dir ${PROJECT_BINARY_DIR}/fuzz)
+  else()
+    add_executable(${t}_fuzz ${t}_fuzz.cc replay_main.cc)
+    set(runtime_dir ${PROJECT_BINARY_DIR}/tests)
+    if(MTMARL_BUILD_TESTS)
+      add_test(NAME ${t}_fuzz_replay_test COMMAND ${t}_fuzz ${FUZZ_CORPUS}/${t})
+      set_tests_properties(${t}_fuzz_replay_test PROPERTIES LABELS unit TIMEOUT 300)
+    endif()
+  endif()
+  target_include_directories(${t}_fuzz PRIVATE ${PROJECT_SOURCE_DIR})
+  target_link_libraries(${t}_fuzz PRIVATE ${FUZZ_DEPS_${t}} mtmarl_common)
+  set_target_properties(${t}_fuzz PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${runtime_dir})
+endforeach()
