@@ -5,7 +5,8 @@ metadata:
 data:
   # mtcoord --config: lease timings and retry budgets (docs/coordinator.md).
   mtcoord.yaml: |
-    heartbeat_seconds: 10
-    lease_ttl_seconds: 60
-    max_error_retries: 3
-    max_lost_retries: 5
+    heartbeat_interval_ms: 10000
+    lease_ttl_ms: 60000
+    reaper_interval_ms: 5000
+    synchronous: NORMAL
+    log_format: json

@@ -30,6 +30,9 @@ spec:
             - --metrics-listen=0.0.0.0:9464
             - --config=/etc/mtmarl/mtcoord.yaml
             - --token-file=/var/run/mtmarl/token
+            # In-cluster traffic is plaintext; for TLS mount a cert Secret and
+            # use --tls-cert/--tls-key instead of this flag.
+            - --allow-plaintext
           ports:
             - {name: grpc, containerPort: 7070}
             - {name: metrics, containerPort: 9464}

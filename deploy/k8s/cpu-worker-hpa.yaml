@@ -1,5 +1,5 @@
 # Scales CPU workers on the coordinator's queue depth, exported on /metrics as
-# mtmarl_queue_depth{queue="cpu"} and made available to the HPA as an External
+# mtcoord_queue_depth{queue="cpu"} and made available to the HPA as an External
 # metric by a Prometheus adapter (rule in docs/deploy.md).
 apiVersion: autoscaling/v2
 kind: HorizontalPodAutoscaler
@@ -16,7 +16,7 @@ spec:
     - type: External
       external:
         metric:
-          name: mtmarl_queue_depth
+          name: mtcoord_queue_depth
           selector:
             matchLabels:
               queue: cpu

@@ -14,8 +14,11 @@ MTMARL_BIN=${MTMARL_BIN:-$(dirname "$(command -v mtcoord)")}
 PORT=${MTCOORD_PORT:-7070}
 DATA=${MTCOORD_DATA_DIR:-$MTMARL_SHARED/coordinator}
 mkdir -p "$DATA"
-TOKEN_ARGS=()
-[ -n "${MTMARL_TOKEN_FILE:-}" ] && TOKEN_ARGS=(--token-file "$MTMARL_TOKEN_FILE")
+# Binding beyond loopback requires a token (no default password) and TLS, or
+# --allow-plaintext on a trusted cluster network (set MTCOORD_TLS_ARGS to use
+# "--tls-cert C --tls-key K" instead).
+: "${MTMARL_TOKEN_FILE:?set MTMARL_TOKEN_FILE (a chmod-600 file with >= 16 random characters)}"
+TOKEN_ARGS=(--token-file "$MTMARL_TOKEN_FILE" ${MTCOORD_TLS_ARGS:---allow-plaintext})
 echo "$(hostname):$PORT" > "$MTMARL_SHARED/coordinator.addr.tmp"
 mv "$MTMARL_SHARED/coordinator.addr.tmp" "$MTMARL_SHARED/coordinator.addr"
 # exec so SIGTERM from Slurm reaches mtcoord, which drains and closes SQLite.
