@@ -58,22 +58,25 @@ std::string CpuModel() {
   return "unknown";
 }
 
-// Picks a random legal action per agent row of `masks` (row width a).
+// Picks a random legal action per agent row of `masks` (row width a): one
+// rng.Below(#legal) per agent, the k-th set bit of the legal-action bitmask.
 inline void RandomLegal(const uint8_t* masks, int agents, int a, Rng& rng,
                         int32_t* out) {
   for (int i = 0; i < agents; ++i) {
     const uint8_t* m = masks + static_cast<size_t>(i) * a;
-    int legal = 0;
-    for (int k = 0; k < a; ++k) legal += m[k];
-    int pick = static_cast<int>(rng.Below(static_cast<uint64_t>(legal)));
-    int32_t act = 0;
-    for (int k = 0; k < a; ++k) {
-      if (m[k] && pick-- == 0) {
-        act = k;
-        break;
-      }
+    uint64_t bits = 0;
+    for (int k = 0; k < a && k < 64; ++k)
+      bits |= static_cast<uint64_t>(m[k] != 0) << k;
+    const int legal = __builtin_popcountll(bits);
+    if (legal == 0) {
+      out[i] = 0;
+      continue;
     }
-    out[i] = act;
+    for (uint64_t pick = rng.Below(static_cast<uint64_t>(legal)); pick > 0;
+         --pick) {
+      bits &= bits - 1;
+    }
+    out[i] = __builtin_ctzll(bits);
   }
 }
 

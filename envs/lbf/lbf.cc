@@ -163,6 +163,7 @@ void LbfEnv::Resize() {
   occ_.assign(g2, 0);
   target_.assign(p, 0);
   clash_.assign(p, 0);
+  claim_.assign(g2, 0);
   cells_.assign(g2, 0);
   avail_.assign(g2, 0);
   levels_.assign(p, 0);
@@ -267,42 +268,46 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
     result->truncated = truncated_;
     return;
   }
-  // 1. Proposed moves from start-of-step positions.
+  // 1. Proposed moves from start-of-step positions: cancelled when out of
+  // bounds or onto a cell holding an agent or uneaten food (occ_ != 0).
+  // claim_ counts the movers per target cell.
+  int movers = 0;
   for (int i = 0; i < p; ++i) {
     const LbfAgent& a = agents_[i];
     const int act = actions[i];
-    const int cur = a.row * g + a.col;
-    target_[i] = cur;
+    clash_[i] = 0;  // here: 1 = proposes a move
     if (act >= kUp && act <= kRight) {
       const int r = a.row + kDr[act], c = a.col + kDc[act];
-      if (r >= 0 && c >= 0 && r < g && c < g && occ_[r * g + c] == 0)
+      if (r >= 0 && c >= 0 && r < g && c < g && occ_[r * g + c] == 0) {
         target_[i] = r * g + c;
+        clash_[i] = 1;
+        ++claim_[r * g + c];
+        ++movers;
+      }
     }
   }
-  // 2. Collisions: every agent sharing a target with another keeps its cell.
-  // Only movers can clash (a mover never targets an occupied cell).
-  for (int i = 0; i < p; ++i) {
-    const LbfAgent& a = agents_[i];
-    const int cur = a.row * g + a.col;
-    if (target_[i] == cur) continue;
-    bool clash = false;
-    for (int j = 0; j < p && !clash; ++j)
-      clash = j != i && target_[j] == target_[i];
-    clash_[i] = clash;
-  }
-  for (int i = 0; i < p; ++i) {
-    LbfAgent& a = agents_[i];
-    const int cur = a.row * g + a.col;
-    if (target_[i] != cur && !clash_[i]) {
-      occ_[cur] = 0;
-      a.row = target_[i] / g;
-      a.col = target_[i] % g;
+  // 2. Collisions: movers sharing a target all keep their cells (only movers
+  // can clash: a mover never targets an occupied cell). A winner's new cell
+  // was free and its old cell is no one's target, so occ_ updates in place.
+  if (movers > 0) {
+    for (int i = 0; i < p; ++i) {
+      if (!clash_[i]) continue;
+      const int t = target_[i];
+      if (claim_[t] == 1) {
+        LbfAgent& a = agents_[i];
+        occ_[a.row * g + a.col] = 0;
+        occ_[t] = 1;
+        a.row += kDr[actions[i]];
+        a.col += kDc[actions[i]];
+      }
+    }
+    for (int i = 0; i < p; ++i) {
+      if (clash_[i]) claim_[target_[i]] = 0;
     }
   }
   int loaders = 0;
   for (int i = 0; i < p; ++i) {
     LbfAgent& a = agents_[i];
-    occ_[a.row * g + a.col] = 1;
     // 3. Loading flag, rewritten every step.
     a.loading = actions[i] == kLoad;
     loaders += a.loading;

@@ -161,9 +161,11 @@ class LbfEnv : public Env {
   // occ_[r*G+c]: 0 empty, 1 agent, 2 uneaten food.
   std::vector<uint8_t> occ_;
   // Scratch for Step/Reset.
-  std::vector<int> target_;         // [P] flat target cell
-  std::vector<uint8_t> clash_;      // [P] move reverted by a collision
-  std::vector<int> cells_;          // [G*G] candidate cells for the generator
+  std::vector<int> target_;     // [P] flat target cell
+  std::vector<uint8_t> clash_;  // [P] 1 = proposes a valid move this step
+  std::vector<uint8_t>
+      claim_;               // [G*G] movers per target cell (0 between steps)
+  std::vector<int> cells_;  // [G*G] candidate cells for the generator
   std::vector<uint8_t> avail_;      // [G*G] generator food mask
   std::vector<int> levels_;         // [P] sorted agent levels
   std::vector<double> reward_acc_;  // [P]
