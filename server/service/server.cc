@@ -300,23 +300,25 @@ class Services final : public v1::Coordinator::Service,
                               const v1::CollectGarbageRequest* req,
                               v1::CollectGarbageResponse* out) override {
     return Handle("CollectGarbage", ctx, Role::kAdmin, [&]() -> absl::Status {
-      if (req->dry_run()) {
-        return absl::UnimplementedError(
-            "CollectGarbage dry_run is not implemented yet");
-      }
-      return RunGc(0, out);
+      return RunGc(0, out, req->dry_run());
     });
   }
 
   // Two-phase GC: mark in the index, delete blobs, forget rows.
-  absl::Status RunGc(int64_t min_age_ms, v1::CollectGarbageResponse* out) {
+  absl::Status RunGc(int64_t min_age_ms, v1::CollectGarbageResponse* out,
+                     bool dry_run = false) {
     int checkpoints = 0;
     ASSIGN_OR_RETURN(auto digests,
-                     store()->MarkGarbage(min_age_ms, &checkpoints));
+                     store()->MarkGarbage(min_age_ms, &checkpoints, dry_run));
     int blobs = 0;
     int64_t bytes = 0;
     for (const auto& d : digests) {
       auto size = blobs_->Size(d);
+      if (dry_run) {
+        ++blobs;
+        if (size.ok()) bytes += *size;
+        continue;
+      }
       absl::Status s = blobs_->Delete(d);
       if (!s.ok()) {
         MT_LOG(WARNING) << "gc: deleting " << d << ": " << s << " (will retry)";
@@ -331,7 +333,7 @@ class Services final : public v1::Coordinator::Service,
       out->set_blobs_deleted(blobs);
       out->set_bytes_freed(bytes);
     }
-    if (blobs > 0 || checkpoints > 0) {
+    if (!dry_run && (blobs > 0 || checkpoints > 0)) {
       MT_LOG(INFO) << "gc: " << checkpoints << " checkpoint(s) retired, "
                    << blobs << " blob(s) deleted, " << bytes << " bytes freed";
     }

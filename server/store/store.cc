@@ -1592,6 +1592,18 @@ absl::StatusOr<v1::ReportResultResponse> Store::ReportResult(
                           .Bind(4, size)
                           .Run());
     }
+    if (lease.job_id().rfind("c-", 0) == 0) {
+      bool has_dataset = false;
+      for (const auto& o : request.outputs())
+        has_dataset |= o.name() == "dataset";
+      if (!has_dataset) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("collect job ", lease.job_id(),
+                         " reported SUCCEEDED without its output {name: "
+                         "\"dataset\", digest}; upload the "
+                         "dataset and list it in outputs"));
+      }
+    }
     for (const auto& r : request.results()) {
       if (r.task().empty() || r.metric().empty()) {
         return absl::InvalidArgumentError("every result needs task and metric");
@@ -1761,7 +1773,8 @@ absl::StatusOr<v1::StatArtifactResponse> Store::StatArtifact(
 }
 
 absl::StatusOr<std::vector<std::string>> Store::MarkGarbage(int64_t min_age_ms,
-                                                            int* checkpoints) {
+                                                            int* checkpoints,
+                                                            bool dry_run) {
   std::lock_guard<std::mutex> lock(mu_);
   Db* db = writer_.get();
   Txn txn(db);
@@ -1809,7 +1822,7 @@ absl::StatusOr<std::vector<std::string>> Store::MarkGarbage(int64_t min_age_ms,
     out.push_back(s.Text(0));
   }
   s = Stmt();
-  RETURN_IF_ERROR(txn.Commit());
+  if (!dry_run) RETURN_IF_ERROR(txn.Commit());  // dry run: rolled back
   return out;
 }
 

@@ -132,8 +132,10 @@ class Store {
   // GC phase 1: applies retention (best + latest committed checkpoint per
   // train job) and marks unreferenced artifacts 'deleting'; returns digests
   // in state 'deleting' (including leftovers of an earlier, interrupted GC).
+  // dry_run: computes the same answer and rolls back (nothing changes).
   absl::StatusOr<std::vector<std::string>> MarkGarbage(int64_t min_age_ms,
-                                                       int* checkpoints);
+                                                       int* checkpoints,
+                                                       bool dry_run = false);
   // GC phase 2 (after the blob was deleted from storage): drops the rows.
   absl::Status ForgetArtifact(const std::string& digest);
   absl::StatusOr<v1::ListCheckpointsResponse> ListCheckpoints(

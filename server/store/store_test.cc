@@ -372,6 +372,15 @@ TEST_F(StoreTest, ErrorBudgetPreemptionIsFreeNonRetryableFailsAtOnce) {
   EXPECT_EQ(StateOf(TrainId()), "UPSTREAM_FAILED");
 }
 
+TEST_F(StoreTest, CollectSuccessWithoutItsDatasetIsRejected) {
+  SubmitSmall();
+  v1::Assignment a = MustClaim("cpu");
+  EXPECT_THAT(Succeed(a), StatusIs(absl::StatusCode::kInvalidArgument,
+                                   HasSubstr("dataset")));
+  EXPECT_EQ(StateOf(a.lease().job_id()), "LEASED");  // nothing was applied
+  ASSERT_OK(Succeed(a, "data"));
+}
+
 TEST_F(StoreTest, NonRetryableErrorFailsImmediately) {
   SubmitSmall();
   v1::Assignment a = MustClaim("cpu");
@@ -510,8 +519,18 @@ TEST_F(StoreTest, GarbageCollectionKeepsBestAndLatest) {
   Upload("orphan", "other");
   now_ += 10;
   int deleted = 0;
+  // A dry run reports the same set and changes nothing.
+  ASSERT_OK_AND_ASSIGN(auto preview,
+                       store_->MarkGarbage(0, &deleted, /*dry_run=*/true));
+  EXPECT_EQ(deleted, 2);
+  ASSERT_OK_AND_ASSIGN(auto before,
+                       store_->ListCheckpoints(t.lease().job_id()));
+  EXPECT_EQ(before.checkpoints_size(), 4);
+  deleted = 0;
   // Phase 1 while the attempt is active: nothing it reads is collectable.
   ASSERT_OK_AND_ASSIGN(auto garbage, store_->MarkGarbage(0, &deleted));
+  EXPECT_EQ(std::set<std::string>(preview.begin(), preview.end()),
+            std::set<std::string>(garbage.begin(), garbage.end()));
   EXPECT_EQ(deleted, 2);  // steps 100 and 300 (best = 200, latest = 400)
   std::set<std::string> g(garbage.begin(), garbage.end());
   EXPECT_TRUE(g.count(sweep::ArtifactDigest("ck0")));
