@@ -83,8 +83,8 @@ TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
   EXPECT_EQ(v.rc, 0) << v.out;
   EXPECT_THAT(v.out, HasSubstr("chunks OK"));
 
-  Result p = RunMtdata(absl::StrCat("sample ", out,
-                              " --batch-size 16 --seq-len 10 --batches 2"));
+  Result p = RunMtdata(absl::StrCat(
+      "sample ", out, " --batch-size 16 --seq-len 10 --batches 2"));
   ASSERT_EQ(p.rc, 0) << p.out;
   EXPECT_THAT(p.out, HasSubstr("B=16, T=10"));
   EXPECT_THAT(p.out, HasSubstr("lbf/8x8-2p-2f:16"));
@@ -109,6 +109,44 @@ TEST_F(CliTest, CollectStatsVerifySampleOnLbf) {
   EXPECT_EQ(bad_stats.rc, 1);
 }
 
+// A collection killed at an arbitrary moment (SIGKILL) and rerun yields the
+// same dataset as an uninterrupted one (whether the kill landed before the
+// first commit, mid-rollout, or after the end).
+TEST_F(CliTest, KilledCollectionRerunEqualsUninterrupted) {
+  const std::string args =
+      " --rollouts 12 --seed 4 --episodes-per-rollout 16 --reference-episodes "
+      "8 --quiet";
+  const std::string a = tmp_ + "/a", b = tmp_ + "/b";
+  Result full =
+      RunMtdata(absl::StrCat("collect lbf/10x10-3p-3f", args, " --out ", a));
+  ASSERT_EQ(full.rc, 0) << full.out;
+  const char* bin = std::getenv("MTMARL_BINARY_DIR");
+  const std::string killed =
+      absl::StrCat("timeout -s KILL 0.4 ", bin != nullptr ? bin : ".",
+                   "/bin/mtdata collect lbf/10x10-3p-3f", args, " --out ", b,
+                   " >/dev/null 2>&1");
+  (void)std::system(killed.c_str());
+  Result rerun =
+      RunMtdata(absl::StrCat("collect lbf/10x10-3p-3f", args, " --out ", b));
+  if (rerun.rc != 0) {
+    // The kill came after the rename: the dataset is complete already.
+    EXPECT_THAT(rerun.out, HasSubstr("already exists"));
+  }
+  auto ma = ReadManifest(a);
+  auto mb = ReadManifest(b);
+  ASSERT_TRUE(ma.ok()) << ma.status();
+  ASSERT_TRUE(mb.ok()) << mb.status();
+  EXPECT_EQ(ma->chunk_sha256, mb->chunk_sha256);
+  EXPECT_EQ(ma->timesteps, mb->timesteps);
+  EXPECT_FALSE(Exists(b + ".partial"));
+  // No stray temp files in the finished dataset.
+  Result tmpfiles = RunMtdata(absl::StrCat("verify ", b));
+  EXPECT_EQ(tmpfiles.rc, 0) << tmpfiles.out;
+  const std::string find =
+      absl::StrCat("find ", b, " -name '*.tmp*' | grep -q .");
+  EXPECT_NE(std::system(find.c_str()), 0) << "temp files left in " << b;
+}
+
 TEST_F(CliTest, BadInputExitsNonZeroAndWritesNothing) {
   const std::string out = tmp_ + "/x";
   Result unknown = RunMtdata(
@@ -124,9 +162,9 @@ TEST_F(CliTest, BadInputExitsNonZeroAndWritesNothing) {
   EXPECT_THAT(zero.out, HasSubstr("rollouts"));
   EXPECT_FALSE(Exists(out));
 
-  Result comp =
-      RunMtdata(absl::StrCat("collect lbf/8x8-2p-2f --rollouts 1 --seed 1 --out ",
-                       out, " --compressor lz4"));
+  Result comp = RunMtdata(
+      absl::StrCat("collect lbf/8x8-2p-2f --rollouts 1 --seed 1 --out ", out,
+                   " --compressor lz4"));
   EXPECT_EQ(comp.rc, 1);
   EXPECT_THAT(comp.out, HasSubstr("unknown compressor"));
   EXPECT_FALSE(Exists(out));

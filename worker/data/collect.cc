@@ -324,6 +324,15 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
   if (!state.is_null()) {
     try {
       first_rollout = state.at("rollouts_done").get<int>();
+      // Temp files of atomic writes cut short by a kill (state, marker).
+      std::error_code ec;
+      for (const auto& entry :
+           std::filesystem::directory_iterator(partial, ec)) {
+        if (entry.path().filename().string().find(".tmp") !=
+            std::string::npos) {
+          std::filesystem::remove(entry.path(), ec);
+        }
+      }
       RETURN_IF_ERROR(writer->Restore(state.at("writer")));
       const auto& ref = state.at("reference");
       manifest.reference.mean = ref.at("mean").get<double>();
@@ -459,8 +468,9 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
 
   RETURN_IF_ERROR(writer->Finish(&manifest));
   RETURN_IF_ERROR(SyncFilesystem(partial));
+  // Killed after this: `.partial` has its marker but no state, so a rerun
+  // starts afresh (never a half-finished rename).
   RETURN_IF_ERROR(RemoveAll(partial + "/" + kStateFile));
-  RETURN_IF_ERROR(RemoveAll(partial + "/" + kPartialMarker));
   if (Exists(out)) {
     return absl::AlreadyExistsError(absl::StrCat(
         "collect: '", out, "' appeared during collection; result left in '",
@@ -471,6 +481,7 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
                                             "' to '", out,
                                             "': ", std::strerror(errno)));
   }
+  RETURN_IF_ERROR(RemoveAll(out + "/" + kPartialMarker));
   CollectSummary summary;
   summary.out_dir = out;
   summary.manifest = std::move(manifest);

@@ -2,6 +2,7 @@
 
 #include <sys/stat.h>
 
+#include <filesystem>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -334,6 +335,17 @@ absl::StatusOr<nlohmann::json> DatasetWriter::Commit() {
 }
 
 absl::Status DatasetWriter::Restore(const nlohmann::json& state) {
+  // Temp files of writes cut short by a crash are not part of the dataset.
+  for (int f = 0; f < kNumFields; ++f) {
+    std::error_code ec;
+    for (const auto& entry : std::filesystem::directory_iterator(
+             absl::StrCat(dir_, "/", kFields[f].name), ec)) {
+      const std::string name = entry.path().filename().string();
+      if (name.find(".tmp") != std::string::npos) {
+        std::filesystem::remove(entry.path(), ec);
+      }
+    }
+  }
   try {
     for (int f = 0; f < kNumFields; ++f) {
       const auto& s = state.at(kFields[f].name);

@@ -104,7 +104,9 @@ class Sampler {
   Sampler& operator=(const Sampler&) = delete;
 
   // The next batch; `out` is resized to [B, T, N_max, ...] and its previous
-  // buffers are reused. Errors (e.g. DATA_LOSS) are sticky.
+  // buffers are reused. With prefetch the vectors are swapped in, so their
+  // data() pointers change between calls: wrap them (torch::from_blob) after
+  // every Next. Errors (e.g. DATA_LOSS) are sticky.
   absl::Status Next(Batch* out);
 
   // Fills slot `slot` of `out` (already Resize()d to this sampler's shape)
