@@ -269,6 +269,7 @@ void RwareEnv::Configure(const RwareConfig& config) {
   in_queue_.assign(s, 0);
   agent_grid_.assign(padded, 0);
   shelf_grid_.assign(padded, 0);
+  shelf_cls_.assign(padded, 0);
   mask_.assign(n * kRwareNumActions, 1);
   scratch_.assign(std::max(rows_ * cols_, s), 0);
 
@@ -332,7 +333,16 @@ void RwareEnv::RebuildGridsAndMask() {
   for (int i = 0; i < num_agents(); ++i) {
     agent_grid_[Pad(agents_[i].x, agents_[i].y)] = static_cast<uint16_t>(i + 1);
   }
+  RebuildShelfClasses();
   ComputeMask();
+}
+
+void RwareEnv::RebuildShelfClasses() {
+  for (size_t c = 0; c < shelf_grid_.size(); ++c) {
+    const int sid = shelf_grid_[c];
+    shelf_cls_[c] =
+        static_cast<uint8_t>(sid == 0 ? 0 : 1 + shelves_[sid - 1].requested);
+  }
 }
 
 void RwareEnv::ComputeMask() {
@@ -387,6 +397,9 @@ void RwareEnv::Step(absl::Span<const int32_t> actions,
           const uint16_t sid = shelf_grid_[cell];
           shelf_grid_[cell] = 0;
           shelf_grid_[ncell] = sid;
+          const uint8_t cls = shelf_cls_[cell];
+          shelf_cls_[cell] = 0;
+          shelf_cls_[ncell] = cls;  // after clearing: ncell == cell at a wall
           // A carried shelf is always under its agent unless a collision
           // already happened earlier in this step (terminal anyway).
           if (sid != 0) {
@@ -444,7 +457,12 @@ void RwareEnv::Step(absl::Span<const int32_t> actions,
     in_queue_[fresh] = 1;
     shelves_[s].requested = 0;
     shelves_[fresh].requested = 1;
+    // Without a collision every shelf stands where its position says.
+    shelf_cls_[Pad(shelves_[s].x, shelves_[s].y)] = 1;
+    shelf_cls_[Pad(shelves_[fresh].x, shelves_[fresh].y)] = 2;
   }
+  if (collision && reward > 0.f)
+    RebuildShelfClasses();  // positions may be stale
   // 5. Episode end.
   ++step_count_;
   terminated_ = collision;
@@ -458,12 +476,23 @@ void RwareEnv::Step(absl::Span<const int32_t> actions,
 }
 
 void RwareEnv::WriteObservations(absl::Span<float> out) const {
+  // Feature rows by class: agent cell (0 empty, 1 + dir) and shelf cell
+  // (0 none, 1 shelf, 2 requested shelf).
+  static constexpr float kAgentRow[5][5] = {{0, 0, 0, 0, 0},
+                                            {1, 1, 0, 0, 0},
+                                            {1, 0, 1, 0, 0},
+                                            {1, 0, 0, 1, 0},
+                                            {1, 0, 0, 0, 1}};
+  static constexpr float kShelfRow[3][2] = {{0, 0}, {1, 0}, {1, 1}};
+  static constexpr float kDirRow[4][4] = {
+      {1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}, {0, 0, 0, 1}};
   const int n = config_.num_agents;
   const int dim = spec_.obs_dim;
   const int s2 = win_ * win_;
+  const int centre = s2 / 2;
   const int agent_slots = s2 - 1;
   const int shelf_base = 8 + 5 * agent_slots;
-  std::fill(out.begin(), out.begin() + static_cast<size_t>(n) * dim, 0.f);
+  const int32_t* offsets = window_offsets_.data();
   for (int i = 0; i < n; ++i) {
     float* o = out.data() + static_cast<size_t>(i) * dim;
     const RwareAgent& a = agents_[i];
@@ -471,31 +500,37 @@ void RwareEnv::WriteObservations(absl::Span<float> out) const {
     o[0] = a.x;
     o[1] = a.y;
     o[2] = a.carrying;
-    o[3 + a.dir] = 1.f;
+    std::memcpy(o + 3, kDirRow[a.dir], sizeof(kDirRow[0]));
     o[7] = highway_[cell];
-    // Other agents in the window, skipping the cell that holds i+1. After a
-    // collision the own id may be gone: the write index is then clamped.
-    int k = 0;
-    for (int w = 0; w < s2; ++w) {
-      const int c = cell + window_offsets_[w];
-      const int id = agent_grid_[c];
-      if (id == i + 1) continue;
-      const int slot = k < agent_slots ? k : agent_slots - 1;
-      float* p = o + 8 + 5 * slot;
-      if (k >= agent_slots) std::fill(p, p + 5, 0.f);
-      if (id != 0) {
-        p[0] = 1.f;
-        p[1 + agents_[id - 1].dir] = 1.f;
-      }
-      ++k;
-    }
     // Shelves in the window, centre included.
     float* sh = o + shelf_base;
     for (int w = 0; w < s2; ++w) {
-      const int sid = shelf_grid_[cell + window_offsets_[w]];
-      if (sid != 0) {
-        sh[2 * w] = 1.f;
-        sh[2 * w + 1] = shelves_[sid - 1].requested;
+      const int cls = shelf_cls_[cell + offsets[w]];
+      sh[2 * w] = kShelfRow[cls][0];
+      sh[2 * w + 1] = kShelfRow[cls][1];
+    }
+    // Other agents in the window, skipping the cell that holds i+1.
+    float* ag = o + 8;
+    if (agent_grid_[cell] == i + 1) {
+      // Normal case: the own id is at the centre and nowhere else.
+      for (int w = 0; w < s2; ++w) {
+        if (w == centre) continue;
+        const int id = agent_grid_[cell + offsets[w]];
+        const int cls = id == 0 ? 0 : 1 + agents_[id - 1].dir;
+        std::memcpy(ag + 5 * (w < centre ? w : w - 1), kAgentRow[cls],
+                    sizeof(kAgentRow[0]));
+      }
+    } else if (agent_slots > 0) {
+      // After a collision the own id may be gone: every window cell is then
+      // written in order and the last write index is clamped (upstream).
+      int k = 0;
+      for (int w = 0; w < s2; ++w) {
+        const int id = agent_grid_[cell + offsets[w]];
+        if (id == i + 1) continue;
+        const int slot = k < agent_slots ? k : agent_slots - 1;
+        const int cls = id == 0 ? 0 : 1 + agents_[id - 1].dir;
+        std::memcpy(ag + 5 * slot, kAgentRow[cls], sizeof(kAgentRow[0]));
+        ++k;
       }
     }
   }

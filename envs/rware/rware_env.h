@@ -174,6 +174,7 @@ class RwareEnv final : public Env {
   void Configure(const RwareConfig& config);
   int Pad(int x, int y) const { return (x + pad_) * stride_ + (y + pad_); }
   void RebuildGridsAndMask();
+  void RebuildShelfClasses();
   void ComputeMask();
   absl::Status LoadState(const nlohmann::json& state,
                          const nlohmann::json* rng);
@@ -196,8 +197,11 @@ class RwareEnv final : public Env {
   std::vector<uint8_t> in_queue_;     // per shelf: 1 if in queue_
   std::vector<uint16_t> agent_grid_;  // padded AGENT channel: index + 1
   std::vector<uint16_t> shelf_grid_;  // padded SHELF channel: id + 1
-  std::vector<uint8_t> mask_;         // [N, 5], cached from the previous step
-  std::vector<int32_t> scratch_;      // generator permutation, size max(H*W, S)
+  // Padded mirror of the SHELF channel for the observation: 0 no shelf,
+  // 1 shelf, 2 requested shelf (branch-free window reads).
+  std::vector<uint8_t> shelf_cls_;
+  std::vector<uint8_t> mask_;     // [N, 5], cached from the previous step
+  std::vector<int32_t> scratch_;  // generator permutation, size max(H*W, S)
   int step_count_ = 0;
   int deliveries_ = 0;
   bool terminated_ = false;

@@ -501,6 +501,66 @@ TEST(RwareDeterminismTest, SameSeedSameTrajectoryIncludingResets) {
   EXPECT_EQ(a->ToJson(), b->ToJson());
 }
 
+// The observation of §2.5 computed naively from the public state accessors.
+std::vector<float> ReferenceObs(const RwareEnv& env, int i) {
+  std::vector<float> o(66, 0.f);
+  const RwareAgent& a = env.agent(i);
+  o[0] = a.x;
+  o[1] = a.y;
+  o[2] = a.carrying;
+  o[3 + a.dir] = 1;
+  o[7] = env.IsHighway(a.x, a.y);
+  int k = 0, w = 0;
+  for (int dx = -1; dx <= 1; ++dx) {
+    for (int dy = -1; dy <= 1; ++dy, ++w) {
+      const int x = a.x + dx, y = a.y + dy;
+      const bool in = x >= 0 && x < env.rows() && y >= 0 && y < env.cols();
+      const int id = in ? env.AgentAt(x, y) : -1;
+      const int sid = in ? env.ShelfAt(x, y) : -1;
+      if (sid >= 0) {
+        o[48 + 2 * w] = 1;
+        o[48 + 2 * w + 1] = env.shelf(sid).requested;
+      }
+      if (id == i) continue;
+      const int slot = std::min(k++, 7);
+      for (int f = 0; f < 5; ++f) o[8 + 5 * slot + f] = 0;
+      if (id >= 0) {
+        o[8 + 5 * slot] = 1;
+        o[8 + 5 * slot + 1 + env.agent(id).dir] = 1;
+      }
+    }
+  }
+  return o;
+}
+
+TEST(RwareObservationTest, MatchesANaiveReferenceOnRandomTrajectories) {
+  // Random play on dense maps: many collisions (terminal observations) and
+  // some deliveries; every observation row must match the reference.
+  for (const char* size : {"tiny", "small"}) {
+    auto env = RwareEnv::Create(RwarePaperConfig(size, 8), 21, 0).value();
+    Rng rng(4);
+    std::vector<int32_t> act(8);
+    std::vector<float> rew(8);
+    int terminal = 0;
+    for (int t = 0; t < 20000; ++t) {
+      RandomActions(*env, rng, &act);
+      StepResult r;
+      env->Step(act, absl::MakeSpan(rew), &r);
+      for (int i = 0; i < 8; ++i)
+        ASSERT_THAT(Obs(*env, i), ElementsAreArray(ReferenceObs(*env, i)))
+            << t << " " << i << "\n"
+            << env->Render();
+      if (r.terminated || r.truncated) {
+        ++terminal;
+        env->Reset();
+        for (int i = 0; i < 8; ++i)
+          ASSERT_EQ(Obs(*env, i), ReferenceObs(*env, i));
+      }
+    }
+    EXPECT_GT(terminal, 100);
+  }
+}
+
 TEST(RwareJsonTest, RoundTripMidEpisodeReproducesTheFuture) {
   const RwareConfig c = RwarePaperConfig("tiny", 4);
   auto env = RwareEnv::Create(c, 3, 0).value();
