@@ -1,0 +1,157 @@
+// File: worker/train/trainer.h
+//
+// Trainer: the offline training loop for one Sable model and one algorithm
+// (models spec §2-4, §9): batch -> agent permutation -> loss -> global
+// grad-norm clip -> Adam -> Polyak target update, with periodic evaluation
+// (best-checkpoint selection), atomic checkpoints and bit-identical resume on
+// CPU. Owns the online and target networks and the optimiser state; borrows
+// the BatchSource. Not thread-safe (one training loop per Trainer).
+//
+// Checkpoint contents (one file, torch pickle of a dict, written to a temp
+// file and renamed): format tag, JSON meta (model / algorithm / train configs,
+// caller meta such as the family layout), step, online and target parameters
+// and buffers, Adam moments and step count, the permutation RNG state and the
+// batch source state. Loading checks every tensor's name and shape against
+// the model and names the first mismatch.
+#ifndef MTMARL_WORKER_TRAIN_TRAINER_H_
+#define MTMARL_WORKER_TRAIN_TRAINER_H_
+
+#include <atomic>
+#include <functional>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "nlohmann/json.hpp"
+#include "worker/algos/algo_config.h"
+#include "worker/data/batch.h"
+#include "worker/model/model_config.h"
+#include "worker/train/train_config.h"
+
+namespace mtmarl::model {
+class SableNetImpl;
+}
+
+namespace mtmarl::train {
+
+// Where training batches come from: the dataset sampler in production, a
+// synthetic generator in tests. SaveState/RestoreState make resume exact.
+class BatchSource {
+ public:
+  virtual ~BatchSource() = default;
+  virtual absl::Status Next(data::Batch* batch) = 0;
+  virtual std::string SaveState() const { return ""; }
+  virtual absl::Status RestoreState(const std::string& state) {
+    return absl::OkStatus();
+  }
+};
+
+// Cooperative cancellation shared between a caller and a running job.
+class StopToken {
+ public:
+  StopToken() : flag_(std::make_shared<std::atomic<bool>>(false)) {}
+  void RequestStop() { flag_->store(true); }
+  bool stop_requested() const { return flag_->load(); }
+
+ private:
+  std::shared_ptr<std::atomic<bool>> flag_;
+};
+
+using Metrics = std::vector<std::pair<std::string, double>>;
+// Called every log_every updates (losses, Q stats, grad norm, updates/s) and
+// after every evaluation (eval/... keys). Runs on the training thread.
+using MetricsCallback =
+    std::function<void(int64_t step, const Metrics& metrics)>;
+// Periodic evaluation: returns the selection score (higher is better, e.g.
+// mean normalised return over the training tasks) and may append metrics.
+using EvalFunction = std::function<absl::StatusOr<double>(
+    model::SableNetImpl& model, int64_t step, Metrics* metrics)>;
+
+struct TrainerOptions {
+  model::ModelConfig model;  // complete (obs_width, num_actions set)
+  algos::AlgoConfig algorithm;
+  TrainConfig train;
+  std::string out_dir;  // checkpoint.pt (latest) and best.pt
+  nlohmann::json meta;  // stored verbatim in checkpoints (layout, tasks)
+  // Apply algorithm.permutation in the trainer. false when the BatchSource
+  // already permutes (the dataset sampler does, spec §6.2).
+  bool permute_in_trainer = true;
+};
+
+struct TrainResult {
+  int64_t steps = 0;       // updates done in total (including resumed ones)
+  bool stopped = false;    // ended by the StopToken
+  int64_t best_step = -1;  // step of the best evaluation, -1 if none
+  double best_score = 0.0;
+  std::string last_checkpoint;  // path
+  std::string best_checkpoint;  // path ("" if no evaluation ran)
+  Metrics last_metrics;
+  double seconds = 0.0;
+};
+
+// Checkpoint file names inside out_dir.
+inline constexpr char kLatestCheckpoint[] = "checkpoint.pt";
+inline constexpr char kBestCheckpoint[] = "best.pt";
+
+class Trainer {
+ public:
+  // Builds and initialises the networks on the configured device; the target
+  // starts as an exact copy. INVALID_ARGUMENT for bad configs (unknown
+  // algorithm, missing heads); UNAVAILABLE if cuda is requested but absent.
+  static absl::StatusOr<std::unique_ptr<Trainer>> Create(
+      const TrainerOptions& options, BatchSource* source);
+  ~Trainer();
+  Trainer(const Trainer&) = delete;
+  Trainer& operator=(const Trainer&) = delete;
+
+  // One update. FAILED_PRECONDITION if the loss or gradient is not finite
+  // (nothing is applied; checkpoints on disk stay the last good ones).
+  absl::Status Step(Metrics* metrics = nullptr);
+
+  // Runs until train.num_updates updates in total (or stop), evaluating every
+  // eval_every updates with `eval` (may be null), checkpointing every
+  // checkpoint_every updates and at the end.
+  absl::StatusOr<TrainResult> Run(const StopToken& stop,
+                                  const MetricsCallback& on_metrics,
+                                  const EvalFunction& eval);
+
+  absl::Status SaveCheckpoint(const std::string& path);
+  // Restores everything SaveCheckpoint wrote (resume). INVALID_ARGUMENT when
+  // the file is from another architecture (names the tensor and shapes).
+  absl::Status LoadCheckpoint(const std::string& path);
+
+  int64_t step() const;
+  model::SableNetImpl& model();
+  model::SableNetImpl* target();
+  std::string device_name() const;
+
+ private:
+  Trainer();
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Resolves "auto" | "cpu" | "cuda[:K]" to a device string ("cpu", "cuda:0").
+absl::StatusOr<std::string> ResolveDevice(const std::string& requested);
+
+// A checkpoint's configs and meta, read without building a trainer.
+struct CheckpointInfo {
+  model::ModelConfig model;
+  algos::AlgoConfig algorithm;
+  TrainConfig train;
+  nlohmann::json meta;
+  int64_t step = 0;
+};
+absl::StatusOr<CheckpointInfo> ReadCheckpointInfo(const std::string& path);
+
+// Builds the network described by a checkpoint and loads its online weights
+// (for evaluation). `device` as for ResolveDevice.
+absl::StatusOr<std::shared_ptr<model::SableNetImpl>> LoadModelFromCheckpoint(
+    const std::string& path, const std::string& device, CheckpointInfo* info);
+
+}  // namespace mtmarl::train
+
+#endif  // MTMARL_WORKER_TRAIN_TRAINER_H_
