@@ -22,6 +22,7 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
   endfunction()
   mtmarl_rel_test(worker_kill_test 300 1800)
   mtmarl_rel_test(coord_kill_test 300 1800)
+  mtmarl_rel_test(disk_test 300 600)
   if(TARGET mtmarl_coord_client)
     mtmarl_rel_test(auth_tls_test 300 600 mtmarl_coord_client)
     mtmarl_rel_test(load_test 300 1800 mtmarl_coord_client)
