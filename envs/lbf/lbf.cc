@@ -160,10 +160,17 @@ void LbfEnv::Resize() {
             g2 = config_.grid_size * config_.grid_size;
   agents_.assign(p, LbfAgent());
   foods_.assign(f, LbfFood());
-  occ_.assign(g2, 0);
+  const int w = config_.grid_size + 2;
+  occ_.assign(static_cast<size_t>(w) * w, 0);
+  delta_[kNoop] = 0;
+  delta_[kUp] = -w;
+  delta_[kDown] = w;
+  delta_[kLeft] = -1;
+  delta_[kRight] = 1;
+  delta_[kLoad] = 0;
   target_.assign(p, 0);
   clash_.assign(p, 0);
-  claim_.assign(g2, 0);
+  claim_.assign(static_cast<size_t>(w) * w, 0);
   cells_.assign(g2, 0);
   avail_.assign(g2, 0);
   levels_.assign(p, 0);
@@ -172,17 +179,17 @@ void LbfEnv::Resize() {
 
 void LbfEnv::RebuildCaches() {
   const int g = config_.grid_size;
-  std::fill(occ_.begin(), occ_.end(), uint8_t{0});
+  ClearOccupancy();
   total_food_level_ = 0;
   bool all_eaten = true;
   for (const LbfFood& f : foods_) {
     total_food_level_ += f.level;
     if (!f.eaten) {
-      occ_[f.row * g + f.col] = 2;
+      occ_[Idx(f.row, f.col)] = 2;
       all_eaten = false;
     }
   }
-  for (const LbfAgent& a : agents_) occ_[a.row * g + a.col] = 1;
+  for (const LbfAgent& a : agents_) occ_[Idx(a.row, a.col)] = 1;
   terminated_ = all_eaten;
   truncated_ = !terminated_ && step_count_ >= config_.time_limit;
   done_ = terminated_ || truncated_;
@@ -197,7 +204,7 @@ void LbfEnv::Reset() {
   for (int r = 1; r < g - 1; ++r) {
     for (int c = 1; c < g - 1; ++c) avail_[r * g + c] = 1;
   }
-  std::fill(occ_.begin(), occ_.end(), uint8_t{0});
+  ClearOccupancy();
   for (int k = 0; k < nf; ++k) {
     int n = 0;
     for (int i = 0; i < g2; ++i) {
@@ -210,7 +217,7 @@ void LbfEnv::Reset() {
         for (int i = 0; i < g2; ++i) {
           const int r = i / g, c = i % g;
           const bool interior = r > 0 && c > 0 && r < g - 1 && c < g - 1;
-          if (occ_[i] == 0 && (pass == 1 || interior)) cells_[n++] = i;
+          if (occ_[Idx(r, c)] == 0 && (pass == 1 || interior)) cells_[n++] = i;
         }
       }
     }
@@ -218,7 +225,7 @@ void LbfEnv::Reset() {
     foods_[k].row = cell / g;
     foods_[k].col = cell % g;
     foods_[k].eaten = false;
-    occ_[cell] = 2;
+    occ_[Idx(cell / g, cell % g)] = 2;
     avail_[cell] = 0;
     if (cell - 1 >= 0) avail_[cell - 1] = 0;
     if (cell + 1 < g2) avail_[cell + 1] = 0;
@@ -228,7 +235,7 @@ void LbfEnv::Reset() {
   // 2. Agent cells: P distinct food-free cells (border allowed).
   int n = 0;
   for (int i = 0; i < g2; ++i) {
-    if (occ_[i] == 0) cells_[n++] = i;
+    if (occ_[Idx(i / g, i % g)] == 0) cells_[n++] = i;
   }
   for (int i = 0; i < p; ++i) {
     const int j = i + static_cast<int>(rng_.Below(n - i));
@@ -274,36 +281,32 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
   int movers = 0;
   for (int i = 0; i < p; ++i) {
     const LbfAgent& a = agents_[i];
-    const int act = actions[i];
-    clash_[i] = 0;  // here: 1 = proposes a move
-    if (act >= kUp && act <= kRight) {
-      const int r = a.row + kDr[act], c = a.col + kDc[act];
-      if (r >= 0 && c >= 0 && r < g && c < g && occ_[r * g + c] == 0) {
-        target_[i] = r * g + c;
-        clash_[i] = 1;
-        ++claim_[r * g + c];
-        ++movers;
-      }
-    }
+    // Out-of-range actions (a REQUIRES violation) act as NOOP, never UB.
+    const int act =
+        static_cast<uint32_t>(actions[i]) < kLbfNumActions ? actions[i] : kNoop;
+    // NOOP/LOAD target the agent's own cell (occ_ = 1), so never "move".
+    const int t = Idx(a.row, a.col) + delta_[act];
+    const bool move = occ_[t] == 0;
+    target_[i] = t;
+    clash_[i] = move;  // here: 1 = proposes a valid move
+    claim_[t] += move;
+    movers += move;
   }
   // 2. Collisions: movers sharing a target all keep their cells (only movers
   // can clash: a mover never targets an occupied cell). A winner's new cell
   // was free and its old cell is no one's target, so occ_ updates in place.
   if (movers > 0) {
     for (int i = 0; i < p; ++i) {
-      if (!clash_[i]) continue;
       const int t = target_[i];
-      if (claim_[t] == 1) {
+      if (clash_[i] && claim_[t] == 1) {
         LbfAgent& a = agents_[i];
-        occ_[a.row * g + a.col] = 0;
+        occ_[Idx(a.row, a.col)] = 0;
         occ_[t] = 1;
         a.row += kDr[actions[i]];
         a.col += kDc[actions[i]];
       }
     }
-    for (int i = 0; i < p; ++i) {
-      if (clash_[i]) claim_[target_[i]] = 0;
-    }
+    for (int i = 0; i < p; ++i) claim_[target_[i]] = 0;
   }
   int loaders = 0;
   for (int i = 0; i < p; ++i) {
@@ -338,7 +341,7 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
     const bool failed = s > 0 && s < f.level;
     if (eaten_now) {
       f.eaten = true;
-      occ_[f.row * g + f.col] = 0;
+      occ_[Idx(f.row, f.col)] = 0;
       for (int i = 0; i < p; ++i) {
         const LbfAgent& a = agents_[i];
         if (a.loading &&
@@ -376,18 +379,21 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
 }
 
 void LbfEnv::WriteObservations(absl::Span<float> out) const {
-  // Branch-free selects: visibility is data-dependent and poorly predicted.
+  // Branch-free arithmetic selects (visibility changes every step and is
+  // poorly predicted): value = vis * (x + 1) - 1 gives x or -1, vis * level
+  // gives level or 0.
   const int p = config_.num_agents, fov = config_.fov;
   float* o = out.data();
   for (int i = 0; i < p; ++i) {
     const LbfAgent& me = agents_[i];
     const int r0 = std::max(me.row - fov, 0), c0 = std::max(me.col - fov, 0);
     for (const LbfFood& f : foods_) {
-      const bool vis = !f.eaten && std::abs(f.row - me.row) <= fov &&
-                       std::abs(f.col - me.col) <= fov;
-      o[0] = vis ? static_cast<float>(f.row - r0) : -1.f;
-      o[1] = vis ? static_cast<float>(f.col - c0) : -1.f;
-      o[2] = vis ? static_cast<float>(f.level) : 0.f;
+      const int vis = static_cast<int>(!f.eaten) &
+                      (std::abs(f.row - me.row) <= fov) &
+                      (std::abs(f.col - me.col) <= fov);
+      o[0] = static_cast<float>(vis * (f.row - r0 + 1) - 1);
+      o[1] = static_cast<float>(vis * (f.col - c0 + 1) - 1);
+      o[2] = static_cast<float>(vis * f.level);
       o += 3;
     }
     o[0] = static_cast<float>(me.row - r0);
@@ -397,31 +403,41 @@ void LbfEnv::WriteObservations(absl::Span<float> out) const {
     for (int j = 0; j < p; ++j) {
       if (j == i) continue;
       const LbfAgent& a = agents_[j];
-      const bool vis =
-          std::abs(a.row - me.row) <= fov && std::abs(a.col - me.col) <= fov;
-      o[0] = vis ? static_cast<float>(a.row - r0) : -1.f;
-      o[1] = vis ? static_cast<float>(a.col - c0) : -1.f;
-      o[2] = vis ? static_cast<float>(a.level) : 0.f;
+      const int vis =
+          (std::abs(a.row - me.row) <= fov) & (std::abs(a.col - me.col) <= fov);
+      o[0] = static_cast<float>(vis * (a.row - r0 + 1) - 1);
+      o[1] = static_cast<float>(vis * (a.col - c0 + 1) - 1);
+      o[2] = static_cast<float>(vis * a.level);
       o += 3;
     }
   }
 }
 
 void LbfEnv::WriteActionMasks(absl::Span<uint8_t> out) const {
-  const int g = config_.grid_size;
+  // Branch-free: the border ring (occ_ = 3) makes every neighbour in range.
+  const int w = config_.grid_size + 2;
+  const uint8_t* occ = occ_.data();
   uint8_t* m = out.data();
   for (const LbfAgent& a : agents_) {
-    const int cur = a.row * g + a.col;
+    const int cur = Idx(a.row, a.col);
+    const uint8_t up = occ[cur - w], down = occ[cur + w], left = occ[cur - 1],
+                  right = occ[cur + 1];
     m[kNoop] = 1;
-    m[kUp] = a.row > 0 && occ_[cur - g] == 0;
-    m[kDown] = a.row < g - 1 && occ_[cur + g] == 0;
-    m[kLeft] = a.col > 0 && occ_[cur - 1] == 0;
-    m[kRight] = a.col < g - 1 && occ_[cur + 1] == 0;
-    m[kLoad] = (a.row > 0 && occ_[cur - g] == 2) ||
-               (a.row < g - 1 && occ_[cur + g] == 2) ||
-               (a.col > 0 && occ_[cur - 1] == 2) ||
-               (a.col < g - 1 && occ_[cur + 1] == 2);
+    m[kUp] = up == 0;
+    m[kDown] = down == 0;
+    m[kLeft] = left == 0;
+    m[kRight] = right == 0;
+    m[kLoad] = (up == 2) | (down == 2) | (left == 2) | (right == 2);
     m += kLbfNumActions;
+  }
+}
+
+void LbfEnv::ClearOccupancy() {
+  const int g = config_.grid_size, w = g + 2;
+  std::fill(occ_.begin(), occ_.end(), uint8_t{3});
+  for (int r = 0; r < g; ++r) {
+    std::fill(occ_.begin() + (r + 1) * w + 1,
+              occ_.begin() + (r + 1) * w + 1 + g, uint8_t{0});
   }
 }
 

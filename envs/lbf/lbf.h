@@ -143,9 +143,12 @@ class LbfEnv : public Env {
  private:
   void Resize();
   void RebuildCaches();  // occupancy grid, total food level, done flags
-  bool Occupied(int r, int c) const {
-    return occ_[r * config_.grid_size + c] != 0;
+  // Index of cell (r, c) in the bordered grid occ_ ((G+2) x (G+2)).
+  int Idx(int r, int c) const {
+    return (r + 1) * (config_.grid_size + 2) + c + 1;
   }
+  // occ_ = 0 inside, 3 on the border ring (no agents or foods).
+  void ClearOccupancy();
 
   LbfConfig config_;
   EnvSpec spec_;
@@ -158,7 +161,8 @@ class LbfEnv : public Env {
   bool terminated_ = false;
   bool truncated_ = false;
   int total_food_level_ = 0;
-  // occ_[r*G+c]: 0 empty, 1 agent, 2 uneaten food.
+  // occ_[Idx(r, c)]: 0 empty, 1 agent, 2 uneaten food, 3 outside the grid
+  // (a one-cell border ring, so neighbour lookups need no bounds checks).
   std::vector<uint8_t> occ_;
   // Scratch for Step/Reset.
   std::vector<int> target_;     // [P] flat target cell
