@@ -382,7 +382,10 @@ class RwareExpert final : public Policy {
     for (int i : order_) {
       AgentPlan& p = plans_[i];
       const RwareAgent& a = env_->agent(i);
-      const bool needs = a.carrying || p.claim >= 0 || highway_[CellOf(a)];
+      // An idle agent must not park on a highway (it would block loaded
+      // traffic) nor on an empty slot (a loaded agent may need it for a drop).
+      const bool needs = a.carrying || p.claim >= 0 || highway_[CellOf(a)] ||
+                         env_->ShelfAt(a.x, a.y) < 0;
       if (!needs) continue;
       if (TryPlan(i, now)) {
         p.fails = 0;
@@ -467,11 +470,16 @@ class RwareExpert final : public Policy {
     }
     if (ok && !done && phase == 2) {
       // Drop candidates: empty, unclaimed shelf slots nobody parks on.
+      // Its own cell counts when it stands on a slot with the shelf it carries.
+      const int own = carrying ? CellOf(a) : -1;
+      int candidates = 0;
       for (int c = 0; c < cells_; ++c) {
         target_[c] = !highway_[c] &&
-                     (e.ShelfAt(c / cols_, c % cols_) < 0 || c == pick_cell) &&
+                     (e.ShelfAt(c / cols_, c % cols_) < 0 || c == pick_cell ||
+                      c == own) &&
                      (drop_claim_[c] < 0 || drop_claim_[c] == i) &&
                      (park_agent_[c] < 0 || park_agent_[c] == i);
+        candidates += target_[c];
       }
       LoadedBfs(target_, &dist_);
       Leg leg;
@@ -479,17 +487,22 @@ class RwareExpert final : public Policy {
       leg.finish = Finish::kTogglePark;
       leg.target = target_.data();
       leg.h = dist_.data();
-      ok = run(leg);
+      ok = candidates > 0 && run(leg);
       if (ok && !done) {
         buf_.push_back({kRwareToggleLoad, cell, static_cast<int8_t>(dir), 0});
         ++t;
         drop = cell;
       }
     } else if (phase == 3) {
-      // Idle on a highway: get out of the loaded agents' way.
+      // Idle on a highway or an empty slot: park under an unrequested shelf
+      // instead, out of the loaded agents' way.
+      int candidates = 0;
       for (int c = 0; c < cells_; ++c) {
-        target_[c] = !highway_[c] && drop_claim_[c] < 0 &&
+        const int sid = e.ShelfAt(c / cols_, c % cols_);
+        target_[c] = !highway_[c] && sid >= 0 && !e.InQueue(sid) &&
+                     drop_claim_[c] < 0 &&
                      (park_agent_[c] < 0 || park_agent_[c] == i);
+        candidates += target_[c];
       }
       for (int j = 0; j < n_; ++j) {
         if (plans_[j].claim >= 0) {
@@ -503,7 +516,7 @@ class RwareExpert final : public Policy {
       leg.finish = Finish::kPark;
       leg.target = target_.data();
       leg.h = dist_.data();
-      ok = run(leg);
+      ok = candidates > 0 && run(leg);
     }
     if (!ok) {
       Reserve(i);  // parked at the current cell
