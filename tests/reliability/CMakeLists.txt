@@ -26,5 +26,6 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
   if(TARGET mtmarl_coord_client)
     mtmarl_rel_test(auth_tls_test 300 600 mtmarl_coord_client)
     mtmarl_rel_test(load_test 300 1800 mtmarl_coord_client)
+    mtmarl_rel_test(corrupt_test 300 600 mtmarl_coord_client)
   endif()
 endif()

@@ -188,7 +188,7 @@ class WorkerKillTest : public ::testing::Test {
 };
 
 TEST_F(WorkerKillTest, CollectJobsSucceedExactlyOnceUnderRandomKills) {
-  const int jobs = Slow() ? 24 : 8;
+  const int jobs = Slow() ? 48 : 8;
   const int kills = Slow() ? 80 : 14;
   const std::string sweep = Submit(Sweep("r1-collect", jobs));
   ASSERT_FALSE(sweep.empty());
