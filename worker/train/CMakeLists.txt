@@ -15,3 +15,10 @@ mtmarl_cc_library(NAME mtmarl_trainer TORCH
 mtmarl_cc_test(NAME trainer_test TORCH SRCS trainer_test.cc DEPS mtmarl_trainer)
 mtmarl_cc_test(NAME learning_test TORCH SRCS learning_test.cc DEPS mtmarl_trainer)
 
+# The full job (dataset sampler + periodic evaluation) and the mttrain CLI.
+mtmarl_cc_library(NAME mtmarl_train TORCH
+  SRCS run_training.cc
+  HDRS run_training.h
+  DEPS mtmarl_trainer mtmarl_eval mtmarl_data mtmarl_envs)
+
+mtmarl_cc_binary(NAME mttrain TORCH SRCS mttrain.cc DEPS mtmarl_train CLI11::CLI11)

@@ -163,9 +163,9 @@ TEST(TrainerTest, CheckpointFromAnotherArchitectureNamesTensorAndShape) {
   TrainerOptions other_env = small;
   other_env.model.obs_width = 7;
   ASSERT_OK_AND_ASSIGN(auto c, Trainer::Create(other_env, &src));
-  EXPECT_THAT(c->LoadCheckpoint(dir + "/small.pt"),
-              StatusIs(absl::StatusCode::kInvalidArgument,
-                       HasSubstr("'model/obs_")));
+  EXPECT_THAT(
+      c->LoadCheckpoint(dir + "/small.pt"),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("'model/obs_")));
   // A BC trainer refuses an Oryx checkpoint; garbage is not a checkpoint.
   TrainerOptions bc = small;
   bc.algorithm.kind = algos::AlgorithmKind::kBc;

@@ -1,0 +1,371 @@
+#include "worker/eval/evaluator.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+#include "envs/common/rng.h"
+#include "envs/common/status_macros.h"
+#include "envs/core/vec_env.h"
+#include "envs/registry/registry.h"
+#include "worker/algos/algorithm.h"
+#include "worker/model/sable.h"
+#include "worker/train/trainer.h"
+
+namespace mtmarl::eval {
+
+absl::StatusOr<ActionSelection> ParseActionSelection(const std::string& name) {
+  if (name == "auto") return ActionSelection::kAuto;
+  if (name == "sample") return ActionSelection::kSample;
+  if (name == "greedy") return ActionSelection::kGreedy;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown action selection '", name,
+                   "'; expected auto, sample or greedy"));
+}
+
+const char* ActionSelectionName(ActionSelection s) {
+  switch (s) {
+    case ActionSelection::kAuto:
+      return "auto";
+    case ActionSelection::kSample:
+      return "sample";
+    case ActionSelection::kGreedy:
+      return "greedy";
+  }
+  return "?";
+}
+
+absl::StatusOr<algos::ActionRule> ResolveActionRule(ActionSelection selection,
+                                                    algos::AlgorithmKind kind) {
+  const bool cql = kind == algos::AlgorithmKind::kCql;
+  switch (selection) {
+    case ActionSelection::kAuto:
+      return cql ? algos::ActionRule::kGreedyQ
+                 : algos::ActionRule::kSamplePolicy;
+    case ActionSelection::kGreedy:
+      return cql ? algos::ActionRule::kGreedyQ
+                 : algos::ActionRule::kGreedyPolicy;
+    case ActionSelection::kSample:
+      if (cql) {
+        return absl::InvalidArgumentError(
+            "MT CQL-Sable has no trained policy to sample from; use --action "
+            "greedy "
+            "(or auto)");
+      }
+      return algos::ActionRule::kSamplePolicy;
+  }
+  return absl::InvalidArgumentError("bad action selection");
+}
+
+namespace {
+
+double Mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? 0 : s / v.size();
+}
+
+}  // namespace
+
+absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
+                                            algos::ActionRule rule,
+                                            const envs::FamilyLayout& layout,
+                                            const envs::Task& task,
+                                            const EvalOptions& options,
+                                            double reference_return,
+                                            const ProgressCallback& progress) {
+  const int task_index = layout.IndexOf(&task);
+  if (task_index < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "task '", task.name, "' is not in the model's family layout (",
+        layout.tasks().empty() ? "?" : layout.tasks()[0]->family,
+        "); a checkpoint evaluates only tasks of the env family it was trained "
+        "on"));
+  }
+  const model::ModelConfig& mc = net.config();
+  if (layout.obs_width() != mc.obs_width ||
+      layout.max_actions() != mc.num_actions) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("layout gives obs width ", layout.obs_width(), " and ",
+                     layout.max_actions(), " actions but the model expects ",
+                     mc.obs_width, " and ", mc.num_actions));
+  }
+  if (options.episodes <= 0)
+    return absl::InvalidArgumentError("episodes must be > 0");
+  const bool wants_q = rule == algos::ActionRule::kGreedyQ;
+  if (wants_q ? mc.q_head == model::QHeadKind::kNone : !mc.policy_head) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "action rule ", algos::ActionRuleName(rule), " needs a ",
+        wants_q ? "Q" : "policy", " head, which this model does not have"));
+  }
+  const int n = task.spec.num_agents, n_max = layout.max_agents();
+  const int o = layout.obs_width(), a = layout.max_actions();
+  const int total = options.episodes;
+  const int wave =
+      options.max_parallel > 0 ? std::min(options.max_parallel, total) : total;
+  const torch::Device device = net.parameters().front().device();
+  const auto start = std::chrono::steady_clock::now();
+
+  TaskEvalResult res;
+  res.task = task.name;
+  res.action_rule = algos::ActionRuleName(rule);
+  std::vector<envs::EpisodeInfo> infos;
+  torch::NoGradGuard no_grad;
+  for (int first = 0; first < total; first += wave) {
+    const int e = std::min(wave, total - first);
+    envs::VecEnvConfig vc;
+    vc.seed = options.seed;
+    vc.first_instance = static_cast<uint64_t>(first);
+    vc.num_threads = options.env_threads;
+    vc.auto_reset = false;
+    ASSIGN_OR_RETURN(auto vec,
+                     envs::VecEnv::Create(
+                         layout, std::vector<const envs::Task*>(e, &task), vc));
+    std::vector<float> obs(static_cast<size_t>(e) * n_max * o),
+        rewards(e * n_max), team(e);
+    std::vector<uint8_t> masks(static_cast<size_t>(e) * n_max * a), term(e),
+        trunc(e);
+    std::vector<int32_t> actions(static_cast<size_t>(e) * n_max, 0);
+    envs::VecStepBuffers bufs{absl::MakeSpan(obs),     absl::MakeSpan(masks),
+                              absl::MakeSpan(rewards), absl::MakeSpan(team),
+                              absl::MakeSpan(term),    absl::MakeSpan(trunc)};
+    vec->ResetAll(bufs);
+    model::SableState state = net.InitialState(e, device);
+    std::vector<int> active(e);
+    for (int b = 0; b < e; ++b) active[b] = b;
+    std::vector<double> returns(e, 0.0);
+    Rng rng(options.seed, 0x5eed0000ULL + static_cast<uint64_t>(first));
+    const int64_t max_steps = 100LL * std::max(1, task.spec.time_limit) + 100;
+    std::vector<float> uniforms;
+    for (int64_t t = 0; !active.empty(); ++t) {
+      if (t > max_steps) {
+        return absl::InternalError(absl::StrCat(
+            task.name, ": episodes did not end within ", max_steps, " steps"));
+      }
+      const int ea = static_cast<int>(active.size());
+      auto obs_h = torch::empty({ea, n, o});
+      auto legal_h = torch::empty({ea, n, a}, torch::kBool);
+      float* op = obs_h.data_ptr<float>();
+      bool* lp = legal_h.data_ptr<bool>();
+      for (int k = 0; k < ea; ++k) {
+        const int b = active[k];
+        std::memcpy(op + static_cast<size_t>(k) * n * o,
+                    obs.data() + static_cast<size_t>(b) * n_max * o,
+                    sizeof(float) * n * o);
+        const uint8_t* m = masks.data() + static_cast<size_t>(b) * n_max * a;
+        for (int j = 0; j < n * a; ++j)
+          lp[static_cast<size_t>(k) * n * a + j] = m[j] != 0;
+      }
+      auto obs_d = obs_h.to(device);
+      auto illegal_d = legal_h.to(device).logical_not();
+      net.BeginStep(&state, torch::Tensor());
+      auto rep = net.EncodeStep(obs_d, &state);
+      auto cross_q = net.CrossQueries(rep);
+      auto token = torch::zeros(
+          {ea}, torch::TensorOptions().dtype(torch::kInt64).device(device));
+      std::vector<torch::Tensor> chosen;
+      for (int i = 0; i < n; ++i) {
+        auto u = net.DecodeAgent(token, rep.select(1, i), cross_q, i, &state);
+        const auto illegal = illegal_d.select(1, i);
+        torch::Tensor act;
+        if (rule == algos::ActionRule::kGreedyQ) {
+          act = net.QValues(u, nullptr)
+                    .masked_fill(illegal, model::kMaskedValue)
+                    .argmax(-1);
+        } else {
+          auto logits =
+              net.PolicyLogits(u).masked_fill(illegal, model::kMaskedValue);
+          if (rule == algos::ActionRule::kGreedyPolicy) {
+            act = logits.argmax(-1);
+          } else {
+            // Inverse-CDF sampling with uniforms from the project RNG; u in
+            // (0, total] so zero-probability (illegal) actions are never hit.
+            auto cdf = torch::softmax(logits, -1).cumsum(-1);
+            uniforms.resize(ea);
+            for (int k = 0; k < ea; ++k)
+              uniforms[k] = static_cast<float>(1.0 - rng.Uniform());
+            auto uu = torch::from_blob(uniforms.data(), {ea, 1}).to(device) *
+                      cdf.select(-1, a - 1).unsqueeze(-1);
+            act = cdf.lt(uu).sum(-1).clamp_max(a - 1);
+          }
+        }
+        chosen.push_back(act);
+        token = act + 1;
+      }
+      auto acts =
+          torch::stack(chosen, 1).to(torch::kCPU, torch::kInt32).contiguous();
+      const int32_t* ap = acts.data_ptr<int32_t>();
+      for (int k = 0; k < ea; ++k) {
+        std::memcpy(actions.data() + static_cast<size_t>(active[k]) * n_max,
+                    ap + static_cast<size_t>(k) * n, sizeof(int32_t) * n);
+      }
+      vec->Step(actions, bufs);
+      std::vector<int64_t> keep;
+      std::vector<int> still;
+      for (int k = 0; k < ea; ++k) {
+        const int b = active[k];
+        returns[b] += team[b];
+        if (term[b] || trunc[b]) {
+          res.returns.push_back(returns[b]);
+          res.lengths.push_back(vec->last_episode_length(b));
+          infos.push_back(vec->last_episode_info(b));
+        } else {
+          keep.push_back(k);
+          still.push_back(b);
+        }
+      }
+      if (static_cast<int>(still.size()) != ea && !still.empty()) {
+        auto idx = torch::tensor(keep, torch::kInt64).to(device);
+        for (auto* group : {&state.enc, &state.dec_self, &state.dec_cross}) {
+          for (auto& s : *group) s = s.index_select(0, idx);
+        }
+      }
+      active.swap(still);
+    }
+    if (progress) progress(task.name, first + e, total);
+  }
+  res.episodes = static_cast<int>(res.returns.size());
+  res.mean_return = Mean(res.returns);
+  double var = 0;
+  for (double r : res.returns)
+    var += (r - res.mean_return) * (r - res.mean_return);
+  res.std_return = std::sqrt(var / std::max<size_t>(1, res.returns.size()));
+  res.min_return = *std::min_element(res.returns.begin(), res.returns.end());
+  res.max_return = *std::max_element(res.returns.begin(), res.returns.end());
+  double len = 0;
+  for (int l : res.lengths) len += l;
+  res.mean_length = len / res.episodes;
+  res.reference_return = reference_return;
+  if (std::isfinite(reference_return) && reference_return != 0) {
+    res.normalised_return = res.mean_return / reference_return;
+  }
+  double won = 0, deliveries = 0, connections = 0, eaten = 0;
+  for (const auto& info : infos) {
+    won += info.won;
+    deliveries += info.deliveries;
+    connections += info.connections;
+    eaten += info.percent_eaten;
+  }
+  const double k = res.episodes;
+  if (task.family == "smax") res.win_rate = won / k;
+  if (task.family == "rware") res.mean_deliveries = deliveries / k;
+  if (task.family == "connector") res.mean_connections = connections / k;
+  if (task.family == "lbf") res.mean_percent_eaten = eaten / k;
+  res.seconds =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
+          .count();
+  return res;
+}
+
+absl::StatusOr<envs::FamilyLayout> LayoutFromMeta(const nlohmann::json& meta) {
+  if (!meta.contains(kMetaLayoutTasks) || !meta[kMetaLayoutTasks].is_array()) {
+    return absl::InvalidArgumentError(
+        "checkpoint meta has no 'layout_tasks' (not written by RunTraining)");
+  }
+  std::vector<const envs::Task*> tasks;
+  for (const auto& name : meta[kMetaLayoutTasks]) {
+    ASSIGN_OR_RETURN(const envs::Task* t,
+                     envs::FindTask(name.get<std::string>()));
+    tasks.push_back(t);
+  }
+  return envs::FamilyLayout::Create(tasks, meta.value(kMetaWithAgentId, true));
+}
+
+absl::StatusOr<EvalReport> EvaluateCheckpoint(
+    const EvalJobConfig& config, const ProgressCallback& progress) {
+  try {
+    train::CheckpointInfo info;
+    ASSIGN_OR_RETURN(auto net, train::LoadModelFromCheckpoint(
+                                   config.checkpoint, config.device, &info));
+    ASSIGN_OR_RETURN(envs::FamilyLayout layout, LayoutFromMeta(info.meta));
+    ASSIGN_OR_RETURN(
+        algos::ActionRule rule,
+        ResolveActionRule(config.options.selection, info.algorithm.kind));
+    std::vector<std::string> names = config.tasks;
+    if (names.empty() && info.meta.contains(kMetaTrainTasks)) {
+      names = info.meta[kMetaTrainTasks].get<std::vector<std::string>>();
+    }
+    if (names.empty())
+      return absl::InvalidArgumentError("no tasks to evaluate");
+    std::map<std::string, double> refs;
+    if (info.meta.contains(kMetaReferenceReturns)) {
+      refs =
+          info.meta[kMetaReferenceReturns].get<std::map<std::string, double>>();
+    }
+    for (const auto& [k, v] : config.reference_returns) refs[k] = v;
+    EvalReport report;
+    report.checkpoint = config.checkpoint;
+    report.checkpoint_step = info.step;
+    report.algorithm = algos::AlgorithmName(info.algorithm.kind);
+    double norm_sum = 0;
+    int norm_count = 0;
+    for (const std::string& name : names) {
+      ASSIGN_OR_RETURN(const envs::Task* task, envs::FindTask(name));
+      auto it = refs.find(name);
+      ASSIGN_OR_RETURN(
+          TaskEvalResult r,
+          EvaluateTask(*net, rule, layout, *task, config.options,
+                       it == refs.end() ? NAN : it->second, progress));
+      report.mean_return += r.mean_return / names.size();
+      if (std::isfinite(r.normalised_return)) {
+        norm_sum += r.normalised_return;
+        ++norm_count;
+      }
+      report.tasks.push_back(std::move(r));
+    }
+    if (norm_count > 0) report.mean_normalised_return = norm_sum / norm_count;
+    return report;
+  } catch (const std::exception& e) {
+    const auto* c10e = dynamic_cast<const c10::Error*>(&e);
+    return absl::InternalError(
+        absl::StrCat("evaluation: LibTorch error: ",
+                     c10e ? c10e->what_without_backtrace() : e.what()));
+  }
+}
+
+namespace {
+nlohmann::json Num(double x) {
+  return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
+}
+}  // namespace
+
+nlohmann::json TaskEvalResultToJson(const TaskEvalResult& r,
+                                    bool with_episodes) {
+  nlohmann::json j = {{"task", r.task},
+                      {"episodes", r.episodes},
+                      {"mean_return", r.mean_return},
+                      {"std_return", r.std_return},
+                      {"min_return", r.min_return},
+                      {"max_return", r.max_return},
+                      {"reference_return", Num(r.reference_return)},
+                      {"normalised_return", Num(r.normalised_return)},
+                      {"mean_length", r.mean_length},
+                      {"win_rate", Num(r.win_rate)},
+                      {"mean_deliveries", Num(r.mean_deliveries)},
+                      {"mean_connections", Num(r.mean_connections)},
+                      {"mean_percent_eaten", Num(r.mean_percent_eaten)},
+                      {"seconds", r.seconds},
+                      {"action_rule", r.action_rule}};
+  if (with_episodes) {
+    j["returns"] = r.returns;
+    j["lengths"] = r.lengths;
+  }
+  return j;
+}
+
+nlohmann::json EvalReportToJson(const EvalReport& report, bool with_episodes) {
+  nlohmann::json tasks = nlohmann::json::array();
+  for (const auto& t : report.tasks)
+    tasks.push_back(TaskEvalResultToJson(t, with_episodes));
+  return {{"checkpoint", report.checkpoint},
+          {"checkpoint_step", report.checkpoint_step},
+          {"algorithm", report.algorithm},
+          {"mean_return", report.mean_return},
+          {"mean_normalised_return", Num(report.mean_normalised_return)},
+          {"tasks", tasks}};
+}
+
+}  // namespace mtmarl::eval

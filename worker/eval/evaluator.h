@@ -1,0 +1,127 @@
+// File: worker/eval/evaluator.h
+//
+// The paper's evaluation protocol (models spec §7): a Sable checkpoint run on
+// a set of tasks, 320 episodes per task by default. All episodes of a task
+// are stepped together through one envs::VecEnv in the model's padded family
+// layout; every env step is one batched encoder pass plus one batched decoder
+// pass per agent (autoregressive over agents, native agent order, no
+// permutation), with the recurrent retention state carried across steps.
+// Each VecEnv instance plays exactly one episode; finished episodes leave the
+// batch (their rows of the state are dropped), so the memory of a finished
+// episode never leaks into another.
+//
+// Action choice (spec §7, ActionSelection): auto = the algorithm's default
+// (MT Oryx and MT BC-Sable sample from the masked policy, MT CQL-Sable is
+// greedy on Q); sample / greedy force one. Sampling draws from mtmarl::Rng
+// (seeded per task and wave), so a seed gives identical returns.
+//
+// Functions are stateless; the model must not be used concurrently.
+#ifndef MTMARL_WORKER_EVAL_EVALUATOR_H_
+#define MTMARL_WORKER_EVAL_EVALUATOR_H_
+
+#include <cmath>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "envs/core/family_layout.h"
+#include "envs/core/task.h"
+#include "nlohmann/json.hpp"
+#include "worker/algos/algo_config.h"
+
+namespace mtmarl::model {
+class SableNetImpl;
+}
+namespace mtmarl::algos {
+enum class ActionRule;
+}
+
+namespace mtmarl::eval {
+
+enum class ActionSelection { kAuto, kSample, kGreedy };
+absl::StatusOr<ActionSelection> ParseActionSelection(const std::string& name);
+const char* ActionSelectionName(ActionSelection selection);
+// kAuto -> the algorithm default; kGreedy -> argmax Q for CQL, argmax policy
+// otherwise; kSample -> sample the policy (INVALID_ARGUMENT for CQL-Sable,
+// whose policy head is not trained).
+absl::StatusOr<algos::ActionRule> ResolveActionRule(ActionSelection selection,
+                                                    algos::AlgorithmKind kind);
+
+struct EvalOptions {
+  int episodes = 320;  // per task (paper's absolute metric)
+  ActionSelection selection = ActionSelection::kAuto;
+  uint64_t seed = 0;     // env seeds (seed, instance) and sampling
+  int env_threads = 1;   // VecEnv stepping threads
+  int max_parallel = 0;  // episodes stepped together; 0 = all of a task
+};
+
+struct TaskEvalResult {
+  std::string task;
+  int episodes = 0;
+  double mean_return = 0, std_return = 0, min_return = 0, max_return = 0;
+  double reference_return = NAN;   // NaN when none was given
+  double normalised_return = NAN;  // mean / reference
+  double mean_length = 0;
+  double win_rate = NAN;            // SMAX
+  double mean_deliveries = NAN;     // RWARE
+  double mean_connections = NAN;    // Connector
+  double mean_percent_eaten = NAN;  // LBF
+  std::vector<double> returns;
+  std::vector<int> lengths;
+  double seconds = 0;
+  std::string action_rule;
+};
+
+struct EvalReport {
+  std::string checkpoint;
+  int64_t checkpoint_step = 0;
+  std::string algorithm;
+  std::vector<TaskEvalResult> tasks;
+  double mean_return = 0;
+  double mean_normalised_return = NAN;  // over tasks with a reference
+};
+
+// Called after each finished batch of episodes of a task.
+using ProgressCallback =
+    std::function<void(const std::string& task, int done, int total)>;
+
+// Evaluates `net` (already on its device) on one task of `layout`.
+// INVALID_ARGUMENT if the task is not in the layout or the widths differ
+// from the model's.
+absl::StatusOr<TaskEvalResult> EvaluateTask(
+    model::SableNetImpl& net, algos::ActionRule rule,
+    const envs::FamilyLayout& layout, const envs::Task& task,
+    const EvalOptions& options, double reference_return = NAN,
+    const ProgressCallback& progress = nullptr);
+
+struct EvalJobConfig {
+  std::string checkpoint;
+  std::vector<std::string> tasks;  // empty = the checkpoint's training tasks
+  EvalOptions options;
+  std::string device = "auto";
+  std::map<std::string, double> reference_returns;  // overrides checkpoint meta
+};
+
+absl::StatusOr<EvalReport> EvaluateCheckpoint(
+    const EvalJobConfig& config, const ProgressCallback& progress = nullptr);
+
+nlohmann::json TaskEvalResultToJson(const TaskEvalResult& r,
+                                    bool with_episodes);
+nlohmann::json EvalReportToJson(const EvalReport& report,
+                                bool with_episodes = false);
+
+// The checkpoint meta keys RunTraining writes and EvaluateCheckpoint reads.
+inline constexpr char kMetaFamily[] = "family";
+inline constexpr char kMetaLayoutTasks[] = "layout_tasks";
+inline constexpr char kMetaWithAgentId[] = "with_agent_id";
+inline constexpr char kMetaTrainTasks[] = "train_tasks";
+inline constexpr char kMetaReferenceReturns[] = "reference_returns";
+
+// Rebuilds the family layout recorded in a checkpoint's meta.
+absl::StatusOr<envs::FamilyLayout> LayoutFromMeta(const nlohmann::json& meta);
+
+}  // namespace mtmarl::eval
+
+#endif  // MTMARL_WORKER_EVAL_EVALUATOR_H_
