@@ -6,8 +6,9 @@ endif()
 add_subdirectory(fuzz)
 
 # Real-process suites (R1, R2, R5, R6, R7, disk): each executable is
-# registered twice, label integration (CI-sized) and label slow
-# (MTMARL_REL_SCALE=slow: more trials, jobs and workers).
+# registered with label integration (CI-sized) and, where SLOW_TIMEOUT > 0,
+# again as <name>_slow with label slow (MTMARL_REL_SCALE=slow: more trials,
+# jobs and workers).
 if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
    AND TARGET mtmarl_e2e_util)
   mtmarl_cc_library(NAME mtmarl_rel_util SRCS rel_util.cc HDRS rel_util.h
@@ -16,16 +17,18 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
     mtmarl_cc_test(NAME ${NAME} SRCS ${NAME}.cc DEPS mtmarl_rel_util ${ARGN}
       LABELS integration TIMEOUT ${CI_TIMEOUT})
     add_dependencies(${NAME} mtctl mtcoord mtworker)
-    add_test(NAME ${NAME}_slow COMMAND ${NAME})
-    set_tests_properties(${NAME}_slow PROPERTIES LABELS slow TIMEOUT ${SLOW_TIMEOUT}
-      ENVIRONMENT "MTMARL_SOURCE_DIR=${PROJECT_SOURCE_DIR};MTMARL_BINARY_DIR=${PROJECT_BINARY_DIR};MTMARL_REL_SCALE=slow")
+    if(SLOW_TIMEOUT GREATER 0)
+      add_test(NAME ${NAME}_slow COMMAND ${NAME})
+      set_tests_properties(${NAME}_slow PROPERTIES LABELS slow TIMEOUT ${SLOW_TIMEOUT}
+        ENVIRONMENT "MTMARL_SOURCE_DIR=${PROJECT_SOURCE_DIR};MTMARL_BINARY_DIR=${PROJECT_BINARY_DIR};MTMARL_REL_SCALE=slow")
+    endif()
   endfunction()
   mtmarl_rel_test(worker_kill_test 300 1800)
   mtmarl_rel_test(coord_kill_test 300 1800)
-  mtmarl_rel_test(disk_test 300 600)
+  mtmarl_rel_test(disk_test 300 0)
   if(TARGET mtmarl_coord_client)
-    mtmarl_rel_test(auth_tls_test 300 600 mtmarl_coord_client)
+    mtmarl_rel_test(auth_tls_test 300 0 mtmarl_coord_client)
     mtmarl_rel_test(load_test 300 1800 mtmarl_coord_client)
-    mtmarl_rel_test(corrupt_test 300 600 mtmarl_coord_client)
+    mtmarl_rel_test(corrupt_test 300 0 mtmarl_coord_client)
   endif()
 endif()
