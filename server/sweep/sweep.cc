@@ -62,11 +62,7 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
   static const std::map<std::string, std::vector<KeySpec>> specs = {
       {"dataset",
        {{"rollouts", VType::kInt, nullptr, 1, {}, true},
-        {"quality",
-         VType::kString,
-         "all",
-         0,
-         {"all", "expert", "medium", "poor", "random"}}}},
+        {"quality", VType::kString, "all", 0, {"all", "low", "high"}}}},
       {"collect",
        {{"episodes_per_rollout", VType::kInt, 1, 1},
         {"seed", VType::kInt, 0, 0}}},
@@ -126,7 +122,7 @@ const std::vector<std::string>& TopLevelKeys() {
       "train_tasks", "test_tasks",  "dataset",   "collect",    "model",
       "train",       "eval",        "grid",      "zip",        "list",
       "exclude",     "ablations",   "resources", "retries",    "priority",
-      "extra"};
+      "extra",       "scales"};
   return k;
 }
 
@@ -828,7 +824,45 @@ void SweepParser::ParseList(const YAML::Node& node) {
   if (ok) AddAxis(std::move(group));
 }
 
+// yaml-cpp keeps the last of two equal keys silently; a sweep file with a
+// repeated key is ambiguous, so every mapping is checked.
+void CheckDuplicateKeys(const YAML::Node& node,
+                        std::vector<SweepProblem>* problems) {
+  if (node.IsMap()) {
+    std::map<std::string, Loc> seen;
+    for (const auto& kv : node) {
+      if (kv.first.IsScalar()) {
+        const Loc loc = LocOf(kv.first);
+        auto [it, inserted] = seen.emplace(kv.first.Scalar(), loc);
+        if (!inserted) {
+          problems->push_back(
+              {loc.line, loc.col,
+               "duplicate key '" + kv.first.Scalar() + "' (first at line " +
+                   std::to_string(it->second.line) + "); remove one of them"});
+        }
+      }
+      CheckDuplicateKeys(kv.second, problems);
+    }
+  } else if (node.IsSequence()) {
+    for (const auto& item : node) CheckDuplicateKeys(item, problems);
+  }
+}
+
 void SweepParser::ParseTopLevel(const YAML::Node& root) {
+  CheckDuplicateKeys(root, &problems_);
+  if (const YAML::Node scales = root["scales"]) {
+    if (!scales.IsMap()) {
+      Error(scales,
+            "scales: expected a mapping of scale name -> {dotted.key: value}");
+    } else {
+      for (const auto& kv : scales) {
+        if (!kv.second.IsMap()) {
+          Error(kv.second, "scales." + kv.first.Scalar() +
+                               ": expected a mapping of dotted.key: value");
+        }
+      }
+    }
+  }
   for (const auto& kv : root) {
     const std::string key = kv.first.Scalar();
     if (std::find(TopLevelKeys().begin(), TopLevelKeys().end(), key) ==
@@ -1285,6 +1319,53 @@ absl::StatusOr<ExpandedSweep> SweepParser::Run(
 }
 
 }  // namespace
+
+absl::StatusOr<std::string> ApplySweepScale(const std::string& yaml_text,
+                                            const std::string& scale,
+                                            const std::string& file_name) {
+  const std::string where = file_name.empty() ? "<sweep>" : file_name;
+  try {
+    YAML::Node root = YAML::Load(yaml_text);
+    if (!root.IsMap()) {
+      return absl::InvalidArgumentError(where + ": not a sweep mapping");
+    }
+    const YAML::Node scales = root["scales"];
+    std::vector<std::string> names;
+    if (scales && scales.IsMap()) {
+      for (const auto& kv : scales) names.push_back(kv.first.Scalar());
+    }
+    if (std::find(names.begin(), names.end(), scale) == names.end()) {
+      return absl::InvalidArgumentError(
+          where + ": no scale '" + scale + "' (the file defines: " +
+          (names.empty() ? std::string("none") : absl::StrJoin(names, ", ")) +
+          "; add it under 'scales:')");
+    }
+    for (const auto& kv : scales[scale]) {
+      const std::string key = kv.first.Scalar();
+      const auto dot = key.find('.');
+      if (dot == std::string::npos || dot == 0 || dot + 1 == key.size()) {
+        const Loc loc = LocOf(kv.first);
+        return absl::InvalidArgumentError(
+            where + ":" + std::to_string(loc.line) + ":" +
+            std::to_string(loc.col) + ": scales." + scale + ": key '" + key +
+            "' must be section.key, e.g. train.updates");
+      }
+      const std::string section = key.substr(0, dot);
+      if (!root[section] || !root[section].IsMap())
+        root[section] = YAML::Node(YAML::NodeType::Map);
+      root[section][key.substr(dot + 1)] = YAML::Clone(kv.second);
+    }
+    root.remove("scales");
+    YAML::Emitter out;
+    out << root;
+    return std::string("# ") + where + " with scale '" + scale + "'\n" +
+           out.c_str() + "\n";
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(
+        where + ":" + std::to_string(e.mark.line + 1) + ":" +
+        std::to_string(e.mark.column + 1) + ": YAML syntax error: " + e.msg);
+  }
+}
 
 absl::StatusOr<ExpandedSweep> ParseAndExpandSweep(
     const std::string& yaml_text, const std::string& file_name,

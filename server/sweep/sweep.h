@@ -84,6 +84,14 @@ absl::StatusOr<ExpandedSweep> ParseAndExpandSweep(
     const TaskCatalog& catalog, const ExpandOptions& options = {},
     std::vector<SweepProblem>* problems = nullptr);
 
+// Applies the named override set of the file's `scales:` section (e.g.
+// `scales: {cpu: {train.updates: 400, model.embed_dim: 32}}`, used as
+// `mtctl submit FILE --scale cpu`) and returns the rewritten YAML text without
+// `scales:`. INVALID_ARGUMENT for an unknown scale or a malformed override.
+absl::StatusOr<std::string> ApplySweepScale(const std::string& yaml_text,
+                                            const std::string& scale,
+                                            const std::string& file_name);
+
 // The sweep id for a sweep name.
 std::string SweepIdForName(const std::string& name);
 

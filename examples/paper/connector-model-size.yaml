@@ -1,0 +1,27 @@
+# Model size on CONNECTOR (paper Fig. 'model size scaling' / App. scaling):
+# embed 64 (116k params on RWARE) .. 768 (13.8M), all training tasks, 3 algorithms, 3 seeds.
+# Paper scale: 45 train jobs x ~1.5 GPU-hour (A100/H100, embed 512,
+# 60k updates, batch 480) = ~68 GPU-hours, plus CPU collect/eval jobs.
+name: paper-connector-model-size
+env: connector
+algorithms: [oryx, cql, bc]
+seeds: [0, 1, 2]
+train_tasks:
+  pool: [12x12x4a, 15x15x3a, 18x18x4a, 21x21x5a, 24x24x6a, 27x27x7a, 30x30x10a, 33x33x11a, 36x36x12a, 39x39x13a]
+  counts: [10]
+dataset: {rollouts: 122, quality: all}
+model: {embed_dim: [64, 128, 256, 512, 768], heads: 4, blocks: 1}
+train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
+eval: {episodes: 320, checkpoint: best, on: [train, test]}
+scales:
+  # `mtctl submit FILE --scale cpu`: the same sweep sized for a 2-core machine
+  # (docs/paper-experiments.md lists what each override changes).
+  cpu:
+    train.updates: 400
+    train.batch_size: 80
+    train.eval_every: 100
+    train.eval_episodes: 8
+    model.embed_dim: [16, 32, 64]
+    collect.episodes_per_rollout: 8
+    dataset.rollouts: 12
+    eval.episodes: 64

@@ -1,0 +1,29 @@
+# Task diversity on LBF (paper Fig. 'effect of increasing task diversity'):
+# 1..5 training tasks, the three algorithms, 3 seeds, train and test rows.
+# Paper scale: 45 train jobs x ~1 GPU-hour (A100/H100, embed 512,
+# 60k updates, batch 480) = ~45 GPU-hours, plus CPU collect/eval jobs.
+name: paper-lbf-task-diversity
+env: lbf
+algorithms: [oryx, cql, bc]
+seeds: [0, 1, 2]
+train_tasks:
+  pool: [8x8-2p-2f, 10x10-3p-3f, 15x15-3p-5f, 15x15-4p-5f, 16x16-5p-6f]
+  counts: [1, 2, 3, 4, 5]
+# test_tasks: the paper's test split (default)
+dataset: {rollouts: 122, quality: all}
+model: {embed_dim: 512, heads: 4, blocks: 1}
+train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
+eval: {episodes: 320, checkpoint: best, on: [train, test]}
+resources: {train: gpu, eval: cpu, collect: cpu}
+scales:
+  # `mtctl submit FILE --scale cpu`: the same sweep sized for a 2-core machine
+  # (docs/paper-experiments.md lists what each override changes).
+  cpu:
+    train.updates: 400
+    train.batch_size: 40
+    train.eval_every: 100
+    train.eval_episodes: 8
+    model.embed_dim: 32
+    collect.episodes_per_rollout: 8
+    dataset.rollouts: 12
+    eval.episodes: 64

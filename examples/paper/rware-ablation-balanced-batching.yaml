@@ -1,0 +1,28 @@
+# Ablation on RWARE, all 8 training tasks: task-balanced batching vs one random task per batch (paper App. ablations, right);
+# MT Oryx and MT CQL-Sable, 3 seeds.
+# Paper scale: 12 train jobs x ~2 GPU-hour (A100/H100, embed 512,
+# 60k updates, batch 480) = ~24 GPU-hours, plus CPU collect/eval jobs.
+name: paper-rware-ablation-balanced-batching
+env: rware
+algorithms: [oryx, cql]
+seeds: [0, 1, 2]
+train_tasks:
+  pool: [tiny-2ag, tiny-4ag, tiny-8ag, small-2ag, small-4ag, medium-2ag, medium-8ag, xlarge-8ag]
+  counts: [8]
+dataset: {rollouts: 122, quality: all}
+model: {embed_dim: 512, heads: 4, blocks: 1}
+train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
+eval: {episodes: 320, checkpoint: best, on: [train, test]}
+ablations: {balanced_batching: [true, false]}
+scales:
+  # `mtctl submit FILE --scale cpu`: the same sweep sized for a 2-core machine
+  # (docs/paper-experiments.md lists what each override changes).
+  cpu:
+    train.updates: 400
+    train.batch_size: 64
+    train.eval_every: 100
+    train.eval_episodes: 8
+    model.embed_dim: 32
+    collect.episodes_per_rollout: 8
+    dataset.rollouts: 12
+    eval.episodes: 64

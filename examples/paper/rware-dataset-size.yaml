@@ -1,0 +1,27 @@
+# Dataset size on RWARE (paper Fig. 'dataset size scaling'): 122 / 244 / 610 rollouts
+# (15,616 / 31,232 / 78,080 episodes per task), all 8 training tasks, 3 algorithms, 3 seeds.
+# Paper scale: 27 train jobs x ~2 GPU-hour (A100/H100, embed 512,
+# 60k updates, batch 480) = ~54 GPU-hours, plus CPU collect/eval jobs.
+name: paper-rware-dataset-size
+env: rware
+algorithms: [oryx, cql, bc]
+seeds: [0, 1, 2]
+train_tasks:
+  pool: [tiny-2ag, tiny-4ag, tiny-8ag, small-2ag, small-4ag, medium-2ag, medium-8ag, xlarge-8ag]
+  counts: [8]
+dataset: {rollouts: [122, 244, 610], quality: all}
+model: {embed_dim: 512, heads: 4, blocks: 1}
+train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
+eval: {episodes: 320, checkpoint: best, on: [train, test]}
+scales:
+  # `mtctl submit FILE --scale cpu`: the same sweep sized for a 2-core machine
+  # (docs/paper-experiments.md lists what each override changes).
+  cpu:
+    train.updates: 400
+    train.batch_size: 64
+    train.eval_every: 100
+    train.eval_episodes: 8
+    model.embed_dim: 32
+    collect.episodes_per_rollout: 8
+    dataset.rollouts: [6, 12, 30]
+    eval.episodes: 64

@@ -1,0 +1,109 @@
+// The paper's sweep files (examples/paper/) and the `scales:` override sets.
+#include <filesystem>
+#include <string>
+
+#include "envs/common/file_util.h"
+#include "envs/common/status_matchers.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "server/sweep/sweep.h"
+#include "server/sweep/task_catalog.h"
+
+namespace mtmarl::sweep {
+namespace {
+
+using ::mtmarl::testing::StatusIs;
+using ::testing::HasSubstr;
+
+std::string SourceDir() {
+  const char* dir = std::getenv("MTMARL_SOURCE_DIR");
+  return dir != nullptr ? dir : ".";
+}
+
+constexpr char kSweep[] = R"(name: s
+env: lbf
+algorithms: [bc]
+seeds: [0]
+train_tasks: {pool: [8x8-2p-2f, 10x10-3p-3f], counts: [1, 2]}
+dataset: {rollouts: 12}
+train: {updates: 60000, batch_size: 480}
+model: {embed_dim: 512}
+scales:
+  cpu: {train.updates: 300, train.batch_size: 16, model.embed_dim: [16, 32], collect.episodes_per_rollout: 4}
+)";
+
+TEST(SweepScaleTest, ScaleOverridesValuesAndAddsSections) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep full,
+                       ParseAndExpandSweep(kSweep, "s.yaml", *catalog));
+  ASSERT_OK_AND_ASSIGN(std::string scaled,
+                       ApplySweepScale(kSweep, "cpu", "s.yaml"));
+  EXPECT_THAT(scaled, ::testing::Not(HasSubstr("scales")));
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep cpu,
+                       ParseAndExpandSweep(scaled, "s.yaml", *catalog));
+  EXPECT_EQ(full.num_train, 2);
+  EXPECT_EQ(cpu.num_train, 4);  // embed_dim became a two-value axis
+  bool saw_small = false;
+  for (const auto& cell : cpu.cells) {
+    EXPECT_EQ(cell.params["train"]["updates"], 300) << cell.params.dump();
+    EXPECT_EQ(cell.params["train"]["batch_size"], 16);
+    saw_small |= cell.params["model"]["embed_dim"] == 16;
+  }
+  EXPECT_TRUE(saw_small);
+}
+
+TEST(SweepScaleTest, UnknownScaleAndMalformedOverridesAreRejected) {
+  EXPECT_THAT(
+      ApplySweepScale(kSweep, "gpu", "s.yaml"),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("defines: cpu")));
+  EXPECT_THAT(
+      ApplySweepScale("name: x\nscales: {cpu: {updates: 3}}\n", "cpu",
+                      "x.yaml"),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("section.key")));
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  EXPECT_THAT(
+      ParseAndExpandSweep("name: x\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
+                          "train_tasks: [8x8-2p-2f]\nscales: [cpu]\n",
+                          "x.yaml", *catalog),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("scales")));
+}
+
+TEST(SweepScaleTest, DuplicateKeysAreRejectedAtEveryLevel) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  EXPECT_THAT(
+      ParseAndExpandSweep("name: x\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
+                          "train_tasks: [8x8-2p-2f]\n"
+                          "train: {updates: 5, updates: 6}\n",
+                          "x.yaml", *catalog),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("x.yaml:6:")));
+}
+
+// Every paper sweep file parses at paper scale and at its cpu scale.
+TEST(SweepScaleTest, PaperSweepFilesParseAtBothScales) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  int files = 0;
+  for (const auto& entry :
+       std::filesystem::directory_iterator(SourceDir() + "/examples/paper")) {
+    if (entry.path().extension() != ".yaml") continue;
+    ++files;
+    const std::string name = entry.path().filename().string();
+    ASSERT_OK_AND_ASSIGN(std::string text, ReadFile(entry.path().string()));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep paper,
+                         ParseAndExpandSweep(text, name, *catalog));
+    ASSERT_OK_AND_ASSIGN(std::string scaled,
+                         ApplySweepScale(text, "cpu", name));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep cpu,
+                         ParseAndExpandSweep(scaled, name, *catalog));
+    EXPECT_GT(paper.num_train, 0) << name;
+    EXPECT_GT(cpu.num_train, 0) << name;
+    EXPECT_THAT(text, HasSubstr("GPU-hours"))
+        << name << " must state its paper-scale cost";
+    for (const auto& cell : cpu.cells) {
+      EXPECT_LE(cell.params["train"]["updates"].get<int>(), 1000) << name;
+    }
+  }
+  EXPECT_GE(files, 15);
+}
+
+}  // namespace
+}  // namespace mtmarl::sweep
