@@ -3,8 +3,9 @@
 // reporting, while idle) and restarted, over many trials; afterwards every
 // job has ended SUCCEEDED exactly once (one EXITED_OK attempt, one output)
 // and nothing FAILED. Real mtcoord / mtworker / mtctl processes, 127.0.0.1,
-// real SQLite. MTMARL_REL_SCALE=slow (ctest label slow) runs more jobs and
-// kills.
+// real SQLite. Also: a worker stalled (SIGSTOP) past its lease TTL loses
+// the job without a double write. MTMARL_REL_SCALE=slow (ctest label slow) runs
+// more jobs and kills.
 #include <signal.h>
 
 #include <chrono>
@@ -32,10 +33,10 @@ bool Slow() {
 
 // `collect_jobs` collect jobs on LBF 8x8-2p-2f (one per dataset size), each
 // a couple of seconds of work; train/eval of the same cells are tiny.
-std::string Sweep(const std::string& name, int collect_jobs) {
+std::string Sweep(const std::string& name, int collect_jobs, int base = 30) {
   std::string rollouts;
   for (int i = 0; i < collect_jobs; ++i)
-    rollouts += (i ? ", " : "") + std::to_string(30 + 4 * i);
+    rollouts += (i ? ", " : "") + std::to_string(base + 4 * i);
   return "name: " + name +
          "\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
          "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
@@ -211,6 +212,62 @@ TEST_F(WorkerKillTest, CollectJobsSucceedExactlyOnceUnderRandomKills) {
   e2e::RunResult check = e2e::RunProgram(
       {e2e::Bin("mtcoord"), "check", "--data-dir", root_ + "/coord"});
   EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
+}
+
+// Stalled worker (orchestration.md §3 "network partition"): a worker holding
+// a job is SIGSTOPped for longer than the lease TTL; the lease is LOST and
+// the job re-leased to another worker; after SIGCONT the stalled worker's
+// late calls are stale (FAILED_PRECONDITION): it abandons the job, reports
+// nothing, and keeps serving. The job ends with exactly one success.
+TEST_F(WorkerKillTest, StalledWorkerLosesItsLeaseAndDoesNotWriteTwice) {
+  const std::string sweep = Submit(Sweep("r1-stall", 2, 300));
+  ASSERT_FALSE(sweep.empty());
+  for (int i = 0; i < 2; ++i) {
+    workers_.push_back(std::make_unique<Child>());
+    generation_.push_back(0);
+    started_.emplace_back();
+  }
+  StartWorkerSlot(0, false);
+  std::string job;
+  ASSERT_TRUE(e2e::WaitFor(
+      [&] {
+        json j = CtlAt(addr_, {"jobs", "--sweep", sweep, "--state", "running"});
+        if (!j.is_array() || j.empty()) return false;
+        job = j[0]["job"];
+        return j[0]["worker"] == "w0";
+      },
+      60));
+  ASSERT_TRUE(workers_[0]->Signal(SIGSTOP));
+  StartWorkerSlot(1, false);
+  // Re-leased to w1 after the TTL.
+  const bool moved = e2e::WaitFor(
+      [&] {
+        json d = CtlAt(addr_, {"job", job});
+        return d.is_object() && d["job"]["worker_id"] == "w1";
+      },
+      60);
+  ::kill(workers_[0]->pid(), SIGCONT);
+  ASSERT_TRUE(moved) << CtlAt(addr_, {"job", job}).dump();
+  ASSERT_TRUE(
+      e2e::WaitFor([&] { return AllSucceeded(sweep, {"collect"}); }, 120))
+      << CtlAt(addr_, {"jobs", "--sweep", sweep}).dump();
+  json d = CtlAt(addr_, {"job", job});
+  ASSERT_TRUE(d.is_object());
+  int ok = 0;
+  std::string w0_outcome;
+  for (const auto& a : d["attempts"]) {
+    if (a["outcome"] == "EXITED_OK") {
+      ++ok;
+      EXPECT_EQ(a["worker_id"], "w1") << d["attempts"].dump();
+    }
+    if (a["worker_id"] == "w0") w0_outcome = a["outcome"];
+  }
+  EXPECT_EQ(ok, 1) << d["attempts"].dump();
+  EXPECT_EQ(w0_outcome, "LOST") << d["attempts"].dump();
+  EXPECT_EQ(d["outputs"].size(), 1u) << d["outputs"].dump();
+  // The stalled worker survived and is back in the pool.
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  EXPECT_TRUE(workers_[0]->Alive()) << Tail(root_ + "/w0.log");
 }
 
 // Mid-train and mid-eval kills: needs an mtworker that runs train and eval
