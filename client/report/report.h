@@ -27,7 +27,7 @@
 
 #include "absl/status/statusor.h"
 #include "client/ctl/results.h"
-#include "client/report/coverage.h"
+#include "envs/coverage/coverage.h"
 
 namespace mtmarl::report {
 
@@ -36,7 +36,7 @@ struct ReportConfig {
   std::string title = "mtmarl";     // page title (e.g. the sweep name)
   std::string gnuplot = "gnuplot";  // gnuplot executable
   // Proxy-coverage curves to plot per env (optional).
-  std::map<std::string, std::vector<CoveragePoint>> coverage;
+  std::map<std::string, std::vector<coverage::CoveragePoint>> coverage;
 };
 
 // Mean and standard error over seeds of one plotted point.

@@ -1,4 +1,4 @@
-#include "client/report/coverage.h"
+#include "envs/coverage/coverage.h"
 
 #include <cmath>
 
@@ -7,7 +7,7 @@
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
-namespace mtmarl::report {
+namespace mtmarl::coverage {
 namespace {
 
 using ::mtmarl::testing::StatusIs;
@@ -90,4 +90,4 @@ TEST(CoverageTest, ExactOptimumIsNeverBelowGreedyOnRandomPools) {
 }
 
 }  // namespace
-}  // namespace mtmarl::report
+}  // namespace mtmarl::coverage

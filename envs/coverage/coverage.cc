@@ -1,4 +1,4 @@
-#include "client/report/coverage.h"
+#include "envs/coverage/coverage.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "envs/common/status_macros.h"
 
-namespace mtmarl::report {
+namespace mtmarl::coverage {
 namespace {
 
 double Distance(const Descriptor& a, const Descriptor& b) {
@@ -167,4 +167,4 @@ absl::StatusOr<CoveragePlan> PlanCoverage(
   return plan;
 }
 
-}  // namespace mtmarl::report
+}  // namespace mtmarl::coverage

@@ -1,4 +1,4 @@
-// File: client/report/coverage.h
+// File: envs/coverage/coverage.h
 //
 // Proxy coverage (paper §"Proxy coverage", App. "Proxy Coverage: Computation
 // Details") and a coverage planner that goes beyond the paper.
@@ -11,15 +11,15 @@
 // reported normalised by their value at N = 1, as in the paper's figure.
 //
 // Pure functions; thread-safe.
-#ifndef MTMARL_CLIENT_REPORT_COVERAGE_H_
-#define MTMARL_CLIENT_REPORT_COVERAGE_H_
+#ifndef MTMARL_ENVS_COVERAGE_COVERAGE_H_
+#define MTMARL_ENVS_COVERAGE_COVERAGE_H_
 
 #include <string>
 #include <vector>
 
 #include "absl/status/statusor.h"
 
-namespace mtmarl::report {
+namespace mtmarl::coverage {
 
 using Descriptor = std::vector<double>;
 
@@ -70,6 +70,6 @@ absl::StatusOr<CoveragePlan> PlanCoverage(
     const std::vector<Descriptor>& train_pool,
     const std::vector<Descriptor>& test, const PlanConfig& config = {});
 
-}  // namespace mtmarl::report
+}  // namespace mtmarl::coverage
 
-#endif  // MTMARL_CLIENT_REPORT_COVERAGE_H_
+#endif  // MTMARL_ENVS_COVERAGE_COVERAGE_H_
