@@ -1,0 +1,6 @@
+# eval_bench: batched vs one-at-a-time evaluation throughput.
+if(MTMARL_WITH_TORCH)
+  find_package(CLI11 REQUIRED)
+  mtmarl_cc_binary(NAME eval_bench TORCH SRCS eval_bench.cc
+    DEPS mtmarl_eval mtmarl_train CLI11::CLI11 absl::strings)
+endif()
