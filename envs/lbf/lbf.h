@@ -19,6 +19,7 @@
 #ifndef MTMARL_ENVS_LBF_LBF_H_
 #define MTMARL_ENVS_LBF_LBF_H_
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -164,6 +165,8 @@ class LbfEnv : public Env {
   // occ_[Idx(r, c)]: 0 empty, 1 agent, 2 uneaten food, 3 outside the grid
   // (a one-cell border ring, so neighbour lookups need no bounds checks).
   std::vector<uint8_t> occ_;
+  // Flat offset in occ_ of each action's move (width = grid_size + 2).
+  std::array<int, 6> delta_{};
   // Scratch for Step/Reset.
   std::vector<int> target_;     // [P] flat target cell
   std::vector<uint8_t> clash_;  // [P] 1 = proposes a valid move this step
