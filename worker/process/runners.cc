@@ -16,19 +16,15 @@ std::string FullTaskName(const std::string& env, const std::string& task) {
 JobOutcome RunCollect(JobContext& ctx) {
   const json& p = ctx.payload();
   data::CollectConfig config;
+  std::string quality;
   try {
     config.task =
         FullTaskName(p.value("env", ""), p.at("task").get<std::string>());
     const json& ds = p.at("dataset");
     config.rollouts = ds.at("rollouts").get<int>();
-    const std::string quality = ds.value("quality", "all");
-    if (quality != "all") {
-      return JobOutcome::Failed(
-          absl::InvalidArgumentError(
-              "dataset.quality '" + quality +
-              "' is not supported by this worker's collector (use all)"),
-          false);
-    }
+    // Every quality subset (all / low / high) is cut from the same full
+    // schedule by the sampler at training time, so collection ignores it.
+    quality = ds.value("quality", "all");
     const json collect = p.value("collect", json::object());
     config.episodes_per_rollout = collect.value("episodes_per_rollout", 1);
     config.seed = collect.value("seed", 0);
@@ -45,9 +41,12 @@ JobOutcome RunCollect(JobContext& ctx) {
   ctx.SetProgress(
       0, static_cast<int64_t>(config.rollouts) * config.episodes_per_rollout,
       "collecting", config.task);
-  ctx.Log(absl::StrCat("collecting ", config.task, ": ", config.rollouts,
-                       " rollouts x ", config.episodes_per_rollout,
-                       " episodes, seed ", config.seed));
+  ctx.Log(absl::StrCat(
+      "collecting ", config.task, ": ", config.rollouts, " rollouts x ",
+      config.episodes_per_rollout, " episodes, seed ", config.seed,
+      quality == "all" ? ""
+                       : " (quality '" + quality +
+                             "' is selected by the sampler when training)"));
   absl::StatusOr<data::CollectSummary> summary;
   auto existing = data::ReadManifest(config.out_dir);
   if (existing.ok()) {
@@ -101,16 +100,6 @@ JobOutcome RunCollect(JobContext& ctx) {
   o.message = absl::StrCat(m.episodes, " episodes, ", m.timesteps,
                            " steps; reference return ", m.reference.mean);
   return o;
-}
-
-#ifndef MTMARL_WORKER_HAVE_TORCH
-bool CudaAvailable() { return false; }
-#endif
-
-std::map<v1::JobKind, JobRunner> MakeRunners() {
-  std::map<v1::JobKind, JobRunner> runners;
-  runners[v1::COLLECT] = RunCollect;
-  return runners;
 }
 
 }  // namespace mtmarl::worker

@@ -26,6 +26,12 @@ std::map<mtmarl::v1::JobKind, JobRunner> MakeRunners();
 std::string FullTaskName(const std::string& env, const std::string& task);
 
 JobOutcome RunCollect(JobContext& ctx);
+// With the training core (torch_runners.cc): RunTraining with the
+// job's datasets, checkpoints committed as they appear (best with its score,
+// latest without), resume from the committed checkpoint of the lease; and
+// EvaluateCheckpoint on the payload's tasks with per-task reference returns.
+JobOutcome RunTrain(JobContext& ctx);
+JobOutcome RunEval(JobContext& ctx);
 
 // Whether jobs can use CUDA (a CUDA-capable LibTorch and a device).
 bool CudaAvailable();

@@ -342,7 +342,11 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
   }
   // A job that demands a device this worker lacks is refused (handed back
   // without consuming a budget, and this slot pauses before pulling again).
-  const std::string need = payload.value("device", "");
+  std::string need = payload.value("device", "");
+  if (need.empty() && payload.contains("extra") &&
+      payload["extra"].is_object()) {
+    need = payload["extra"].value("device", "");
+  }
   if (need == "cuda" && device_ != "cuda") {
     MT_LOG(WARNING) << "refusing " << job
                     << ": it requires device cuda, this worker has " << device_;
@@ -406,7 +410,8 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
     if (shutdown_.load() &&
         shutdown_at == std::chrono::steady_clock::time_point::max()) {
       shutdown_at = std::chrono::steady_clock::now() +
-                    std::chrono::milliseconds(static_cast<int64_t>(config_.preempt_window_s * 1000));
+                    std::chrono::milliseconds(
+                        static_cast<int64_t>(config_.preempt_window_s * 1000));
     }
     if (done.load()) break;
     if (ctx.stop_reason() == StopReason::kLeaseLost)

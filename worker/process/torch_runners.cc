@@ -1,0 +1,411 @@
+// Train and eval runners (LibTorch): RunTraining (worker/train) and
+// EvaluateCheckpoint (worker/eval) driven from job payloads
+// (docs/coordinator.md "Job payloads"). Compiled only when the training core
+// is built; this file also provides MakeRunners and CudaAvailable for such
+// builds (collect_only_runners.cc for the others).
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <set>
+#include <thread>
+
+#include "absl/strings/str_cat.h"
+#include "envs/common/file_util.h"
+#include "envs/common/status_macros.h"
+#include "envs/registry/registry.h"
+#include "torch/torch.h"
+#include "worker/data/collect.h"
+#include "worker/data/dataset.h"
+#include "worker/eval/evaluator.h"
+#include "worker/process/runners.h"
+#include "worker/train/run_training.h"
+#include "worker/train/trainer.h"
+
+namespace mtmarl::worker {
+namespace v1 = ::mtmarl::v1;
+using json = nlohmann::json;
+
+bool CudaAvailable() { return torch::cuda::is_available(); }
+
+namespace {
+
+int64_t MtimeNs(const std::string& path) {
+  struct stat st;
+  if (::stat(path.c_str(), &st) != 0) return -1;
+  return static_cast<int64_t>(st.st_mtim.tv_sec) * 1000000000LL +
+         st.st_mtim.tv_nsec;
+}
+
+absl::Status CopyFile(const std::string& from, const std::string& to) {
+  auto data = ReadFile(from);
+  if (!data.ok()) return data.status();
+  return WriteFileAtomic(to, *data);
+}
+
+// The input artifact named `name` of an assignment.
+const v1::ArtifactRef* FindInput(const v1::Assignment& a,
+                                 const std::string& name) {
+  for (const auto& in : a.inputs()) {
+    if (in.name() == name) return &in;
+  }
+  return nullptr;
+}
+
+// Reference return of a task (expert, fixed seed, 320 episodes: the same
+// normaliser the datasets record), cached in the worker's cache dir.
+absl::StatusOr<double> ReferenceReturn(JobContext& ctx,
+                                       const std::string& task_name) {
+  static std::mutex mu;
+  std::lock_guard<std::mutex> lock(mu);
+  const std::string path = ctx.cache().dir() + "/reference_returns.json";
+  json cache = json::parse(ReadFile(path).value_or("{}"), nullptr, false);
+  if (!cache.is_object()) cache = json::object();
+  if (cache.contains(task_name)) return cache[task_name].get<double>();
+  auto task = envs::FindTask(task_name);
+  if (!task.ok()) return task.status();
+  auto ref = data::ComputeReferenceReturn(**task, data::kReferenceSeed, 320,
+                                          std::max(1, ctx.threads()));
+  if (!ref.ok()) return ref.status();
+  cache[task_name] = ref->mean;
+  (void)WriteFileAtomic(path, cache.dump(1));
+  return ref->mean;
+}
+
+absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
+    JobContext& ctx, std::vector<std::string>* notes) {
+  const json& p = ctx.payload();
+  const json tr = p.value("train", json::object());
+  const json mo = p.value("model", json::object());
+  const json ab = p.value("ablations", json::object());
+  json j;
+  j["env"] = p.at("env");
+  j["train_tasks"] = p.at("train_tasks");
+  j["algorithm"] = {{"algorithm", p.at("algorithm")}};
+  for (const auto& [from, to] :
+       std::vector<std::pair<std::string, std::string>>{
+           {"gamma", "gamma"},
+           {"tau", "tau"},
+           {"value_temp", "value_temperature"},
+           {"policy_temp", "policy_temperature"},
+           {"critic_coef", "critic_coef"},
+           {"cql_alpha", "cql_alpha"}}) {
+    if (tr.contains(from)) j["algorithm"][to] = tr[from];
+  }
+  if (!ab.value("shuffle_agents", true)) j["algorithm"]["permutation"] = "none";
+  j["model"] = json::object();
+  if (mo.contains("embed_dim")) j["model"]["embed_dim"] = mo["embed_dim"];
+  if (mo.contains("heads")) j["model"]["num_heads"] = mo["heads"];
+  if (mo.contains("blocks")) j["model"]["num_blocks"] = mo["blocks"];
+  if (mo.contains("decay_scaling"))
+    j["model"]["decay_scaling"] = mo["decay_scaling"];
+  if (!ab.value("hl_gauss", true)) j["model"]["q_head"] = "scalar";
+  j["train"] = json::object();
+  for (const auto& [from, to] :
+       std::vector<std::pair<std::string, std::string>>{
+           {"updates", "num_updates"},
+           {"lr", "learning_rate"},
+           {"max_grad_norm", "max_grad_norm"},
+           {"batch_size", "batch_size"},
+           {"seq_len", "seq_len"},
+           {"eval_every", "eval_every"},
+           {"eval_episodes", "eval_episodes"},
+           {"checkpoint_every", "checkpoint_every"}}) {
+    if (tr.contains(from)) j["train"][to] = tr[from];
+  }
+  j["train"]["seed"] = p.value("seed", 0);
+  j["train"]["device"] = ctx.device();
+  j["train"]["torch_threads"] = std::max(1, ctx.threads());
+  const std::string quality =
+      p.value("dataset", json::object()).value("quality", "all");
+  if (quality != "all") {
+    notes->push_back(
+        "dataset.quality '" + quality +
+        "' is not applied: RunTraining has no quality filter yet, so training "
+        "uses every rollout");
+  }
+  if (!ab.value("balanced_batching", true)) {
+    notes->push_back(
+        "ablations.balanced_batching = false is not supported by the sampler; "
+        "batches stay task-balanced");
+  }
+  // Datasets: one input per train task.
+  json dirs = json::array();
+  json refs = json::object();
+  for (const auto& d : p.at("datasets")) {
+    const std::string input =
+        d.value("input", "dataset/" + d.value("task", ""));
+    const v1::ArtifactRef* ref = FindInput(ctx.assignment(), input);
+    if (ref == nullptr) {
+      return absl::FailedPreconditionError(
+          "input '" + input +
+          "' was not given with the lease (its collect job " +
+          d.value("collect_job", "?") + " has no dataset)");
+    }
+    auto dir = ctx.FetchDir(*ref);
+    if (!dir.ok()) return dir.status();
+    dirs.push_back(*dir);
+    auto manifest = data::ReadManifest(*dir);
+    if (manifest.ok()) refs[manifest->task] = manifest->reference.mean;
+  }
+  j["dataset_dirs"] = dirs;
+  j["reference_returns"] = refs;
+  j["out_dir"] = ctx.work_dir() + "/train";
+  return train::TrainJobConfigFromJson(j);
+}
+
+}  // namespace
+
+JobOutcome RunTrain(JobContext& ctx) {
+  std::vector<std::string> notes;
+  ctx.SetProgress(0, 0, "fetching datasets");
+  auto config = TrainConfigFromPayload(ctx, &notes);
+  if (!config.ok()) {
+    const bool retryable = !absl::IsInvalidArgument(config.status());
+    return JobOutcome::Failed(config.status(), retryable);
+  }
+  for (const auto& n : notes) ctx.Log(n);
+  const std::string out = config->out_dir;
+  (void)MakeDirs(out);
+  const std::string latest = out + "/" + train::kLatestCheckpoint;
+  const std::string best = out + "/" + train::kBestCheckpoint;
+  // The committed checkpoint is the single resume rule: a local leftover
+  // from an earlier attempt is replaced by it (or removed: from scratch).
+  const v1::Assignment& a = ctx.assignment();
+  if (!a.resume_checkpoint().digest().empty()) {
+    auto file = ctx.FetchFile(a.resume_checkpoint());
+    if (!file.ok()) return JobOutcome::Failed(file.status(), true);
+    absl::Status s = CopyFile(*file, latest);
+    if (!s.ok()) return JobOutcome::Failed(s, true);
+    ctx.Log(absl::StrCat("resuming from committed checkpoint at step ",
+                         a.resume_step(), " (", a.resume_checkpoint().digest(),
+                         ")"));
+  } else {
+    ::unlink(latest.c_str());
+    ::unlink(best.c_str());
+    ctx.Log("starting from step 0");
+  }
+  ctx.Log(absl::StrCat(
+      "training ", ctx.payload().value("algorithm", "?"), " on ",
+      config->train_tasks.size(), " task(s), ", config->train.num_updates,
+      " updates, device ", ctx.device(),
+      ctx.device() == "cpu" ? " (no CUDA available: training on the CPU)"
+                            : ""));
+  const int64_t total = config->train.num_updates;
+  std::atomic<double> best_score{-INFINITY};
+  train::MetricsCallback on_metrics = [&](int64_t step,
+                                          const train::Metrics& metrics) {
+    for (const auto& [k, v] : metrics) {
+      ctx.Metric(absl::StrCat("train/", k), step, v);
+      if (k == "eval/best_score") best_score.store(v);
+    }
+    ctx.SetProgress(step, total, "training");
+  };
+  // Committer: uploads and commits new checkpoint files as they appear.
+  std::set<int64_t> committed;
+  int64_t seen_latest = -1, seen_best = -1;
+  std::mutex commit_mu;
+  auto commit_new = [&]() -> absl::Status {
+    std::lock_guard<std::mutex> lock(commit_mu);
+    for (const bool is_best : {true, false}) {
+      const std::string& path = is_best ? best : latest;
+      int64_t& seen = is_best ? seen_best : seen_latest;
+      const int64_t m = MtimeNs(path);
+      if (m < 0 || m == seen) continue;
+      const std::string snap =
+          ctx.work_dir() + (is_best ? "/commit-best.pt" : "/commit-latest.pt");
+      RETURN_IF_ERROR(CopyFile(path, snap));
+      seen = m;
+      auto info = train::ReadCheckpointInfo(snap);
+      if (!info.ok()) return info.status();
+      if (committed.count(info->step)) continue;
+      const double score = best_score.load();
+      const bool has_score = is_best && std::isfinite(score);
+      auto id = ctx.CommitCheckpoint(
+          snap, info->step, json{{"kind", is_best ? "best" : "latest"}}, score,
+          has_score);
+      if (!id.ok()) return id.status();
+      committed.insert(info->step);
+      ctx.Log(absl::StrCat("committed ", *id, is_best ? " (best, score " : "",
+                           is_best ? std::to_string(score) : "",
+                           is_best ? ")" : ""));
+    }
+    return absl::OkStatus();
+  };
+  // The resumed checkpoint is already committed.
+  if (!a.resume_checkpoint().digest().empty()) {
+    committed.insert(a.resume_step());
+    seen_latest = MtimeNs(latest);
+  }
+  train::StopToken stop;
+  std::atomic<bool> training{true};
+  std::thread committer([&] {
+    while (training.load()) {
+      if (ctx.ShouldStop()) stop.RequestStop();
+      absl::Status s = commit_new();
+      if (!s.ok())
+        ctx.Log("checkpoint commit failed (retrying): " +
+                std::string(s.message()));
+      for (int i = 0; i < 10 && training.load(); ++i) {
+        if (ctx.ShouldStop()) stop.RequestStop();
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      }
+    }
+  });
+  absl::StatusOr<train::TrainResult> result;
+  try {
+    result = train::RunTraining(*config, on_metrics, stop);
+  } catch (const std::exception& e) {
+    result = absl::InternalError(std::string("training crashed: ") + e.what());
+  }
+  training.store(false);
+  committer.join();
+  if (ctx.stop_reason() == StopReason::kLeaseLost) {
+    return JobOutcome::Failed(absl::AbortedError("lease lost"),
+                              true);  // not reported
+  }
+  if (!result.ok()) {
+    const bool retryable = !absl::IsInvalidArgument(result.status());
+    return JobOutcome::Failed(result.status(), retryable);
+  }
+  absl::Status s = commit_new();
+  if (!s.ok())
+    return JobOutcome::Failed(Annotate(s, "committing the final checkpoint"),
+                              true);
+  JobOutcome o;
+  if (result->stopped) {
+    o.outcome = ctx.stop_reason() == StopReason::kCancelled
+                    ? v1::ReportResultRequest::CANCELLED
+                    : v1::ReportResultRequest::PREEMPTED;
+    o.message = absl::StrCat("stopped at update ", result->steps,
+                             " (checkpoint committed)");
+    return o;
+  }
+  const std::string final_ckpt = result->best_checkpoint.empty()
+                                     ? result->last_checkpoint
+                                     : result->best_checkpoint;
+  if (!final_ckpt.empty()) {
+    auto ref = ctx.Upload(final_ckpt, "checkpoint", "checkpoint");
+    if (!ref.ok()) return JobOutcome::Failed(ref.status(), true);
+    o.outputs.push_back(*ref);
+  }
+  o.summary = {{"steps", result->steps},
+               {"best_step", result->best_step},
+               {"best_score", result->best_score},
+               {"seconds", result->seconds},
+               {"device", ctx.device()}};
+  o.message = absl::StrCat(
+      result->steps, " updates in ", static_cast<int>(result->seconds),
+      " s; best score ", result->best_score, " at update ", result->best_step);
+  return o;
+}
+
+JobOutcome RunEval(JobContext& ctx) {
+  const json& p = ctx.payload();
+  const v1::ArtifactRef* ck = FindInput(ctx.assignment(), "checkpoint");
+  if (ck == nullptr) {
+    return JobOutcome::Failed(
+        absl::FailedPreconditionError(
+            "no checkpoint input was given with the lease"),
+        true);
+  }
+  ctx.SetProgress(0, 0, "fetching checkpoint");
+  auto path = ctx.FetchFile(*ck);
+  if (!path.ok()) return JobOutcome::Failed(path.status(), true);
+  eval::EvalJobConfig config;
+  config.checkpoint = *path;
+  config.device = ctx.device();
+  config.options.episodes = p.value("episodes", 320);
+  config.options.seed = p.value("eval_seed", 0);
+  config.options.env_threads = std::max(1, ctx.threads());
+  std::map<std::string, std::string> split_of;
+  try {
+    for (const auto& t : p.at("tasks")) {
+      const std::string name =
+          FullTaskName(p.value("env", ""), t.at("task").get<std::string>());
+      config.tasks.push_back(name);
+      split_of[name] = t.value("split", "test");
+    }
+  } catch (const std::exception& e) {
+    return JobOutcome::Failed(absl::InvalidArgumentError(
+                                  std::string("bad eval payload: ") + e.what()),
+                              false);
+  }
+  ctx.SetProgress(0, 0, "reference returns");
+  for (const auto& t : config.tasks) {
+    auto ref = ReferenceReturn(ctx, t);
+    if (!ref.ok())
+      return JobOutcome::Failed(ref.status(), !absl::IsNotFound(ref.status()));
+    config.reference_returns[t] = *ref;
+  }
+  const int64_t total =
+      static_cast<int64_t>(config.tasks.size()) * config.options.episodes;
+  std::map<std::string, int> done_by_task;
+  std::mutex mu;
+  ctx.Log(absl::StrCat("evaluating ", ck->digest(), " on ", config.tasks.size(),
+                       " task(s) x ", config.options.episodes,
+                       " episodes, device ", ctx.device()));
+  absl::StatusOr<eval::EvalReport> report;
+  try {
+    report = eval::EvaluateCheckpoint(
+        config, [&](const std::string& task, int done, int) {
+          std::lock_guard<std::mutex> lock(mu);
+          done_by_task[task] = done;
+          int64_t sum = 0;
+          for (const auto& [k, v] : done_by_task) sum += v;
+          ctx.SetProgress(sum, total, "evaluating",
+                          absl::StrCat("eval ", done, "/",
+                                       config.options.episodes, " on ", task));
+        });
+  } catch (const std::exception& e) {
+    report =
+        absl::InternalError(std::string("evaluation crashed: ") + e.what());
+  }
+  if (!report.ok()) {
+    return JobOutcome::Failed(report.status(),
+                              !absl::IsInvalidArgument(report.status()));
+  }
+  if (ctx.ShouldStop()) {
+    JobOutcome o;
+    o.outcome = ctx.stop_reason() == StopReason::kCancelled
+                    ? v1::ReportResultRequest::CANCELLED
+                    : v1::ReportResultRequest::PREEMPTED;
+    o.message = "stopped (an eval restarts from scratch)";
+    return o;
+  }
+  JobOutcome o;
+  auto add = [&](const std::string& task, const std::string& metric,
+                 double value, int episodes) {
+    if (!std::isfinite(value)) return;
+    v1::ResultValue r;
+    r.set_task(task);
+    r.set_split(split_of[task]);
+    r.set_metric(metric);
+    r.set_value(value);
+    r.set_episodes(episodes);
+    o.results.push_back(r);
+  };
+  for (const auto& t : report->tasks) {
+    add(t.task, "return", t.mean_return, t.episodes);
+    add(t.task, "return_std", t.std_return, t.episodes);
+    add(t.task, "normalized_return", t.normalised_return, t.episodes);
+    add(t.task, "reference_return", t.reference_return, t.episodes);
+    add(t.task, "episodes", t.episodes, t.episodes);
+    add(t.task, "win_rate", t.win_rate, t.episodes);
+  }
+  o.summary = eval::EvalReportToJson(*report, false);
+  o.message =
+      absl::StrCat(report->tasks.size(), " tasks; mean normalised return ",
+                   report->mean_normalised_return);
+  return o;
+}
+
+std::map<v1::JobKind, JobRunner> MakeRunners() {
+  return {
+      {v1::COLLECT, RunCollect}, {v1::TRAIN, RunTrain}, {v1::EVAL, RunEval}};
+}
+
+}  // namespace mtmarl::worker
