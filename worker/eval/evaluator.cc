@@ -113,7 +113,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
   res.task = task.name;
   res.action_rule = algos::ActionRuleName(rule);
   std::vector<envs::EpisodeInfo> infos;
-  torch::NoGradGuard no_grad;
+  c10::InferenceMode inference_mode;  // cheaper than NoGradGuard per op
   for (int first = 0; first < total; first += wave) {
     const int e = std::min(wave, total - first);
     envs::VecEnvConfig vc;

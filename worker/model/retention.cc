@@ -133,7 +133,9 @@ torch::Tensor RecurrentStepAll(const torch::Tensor& q, const torch::Tensor& k,
 torch::Tensor RecurrentStepOne(const torch::Tensor& q, const torch::Tensor& k,
                                const torch::Tensor& v, torch::Tensor& state) {
   state = state + k.unsqueeze(-1) * v.unsqueeze(-2);
-  return torch::matmul(q.unsqueeze(-2), state).squeeze(-2);
+  // q S as a broadcast multiply-reduce: faster on CPU than E*H tiny
+  // 1 x hs x hs matrix products (batched GEMM overhead per matrix).
+  return (q.unsqueeze(-1) * state).sum(-2);
 }
 
 RMSNormImpl::RMSNormImpl(int64_t dim) {
