@@ -8,7 +8,11 @@ absl::StatusOr<const TaskCatalog*> RegistryTaskCatalog() {
   static const TaskCatalog* catalog = [] {
     std::vector<CatalogTask> tasks;
     for (const auto& task : envs::AllTasks()) {
-      tasks.push_back({task.name, envs::SplitName(task.split)});
+      std::vector<double> descriptor;
+      for (const auto& [feature, value] : task.descriptor) {
+        descriptor.push_back(value);
+      }
+      tasks.push_back({task.name, envs::SplitName(task.split), descriptor});
     }
     return new StaticTaskCatalog(std::move(tasks));
   }();

@@ -8,6 +8,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
+#include "envs/coverage/coverage.h"
 #include "server/sweep/digest.h"
 #include "yaml-cpp/yaml.h"
 
@@ -559,9 +560,9 @@ void SweepParser::ParseTasks(const YAML::Node& root) {
   }
   for (const auto& kv : tr) {
     std::string k = kv.first.Scalar();
-    if (k != "pool" && k != "counts" && k != "subsets") {
+    if (k != "pool" && k != "counts" && k != "subsets" && k != "plan") {
       Error(kv.first, "unknown key 'train_tasks." + k + "'" +
-                          DidYouMean(k, {"pool", "counts", "subsets"}));
+                          DidYouMean(k, {"pool", "counts", "subsets", "plan"}));
     }
   }
   AxisGroup group;
@@ -596,13 +597,51 @@ void SweepParser::ParseTasks(const YAML::Node& root) {
     return;
   }
   const YAML::Node pool_node = tr["pool"];
-  if (!pool_node) {
+  const YAML::Node plan = tr["plan"];
+  if (!pool_node && !plan) {
     Error(tr, "train_tasks: 'pool' is required with 'counts'");
     return;
   }
-  std::vector<std::string> pool = parse_list(pool_node, "train_tasks.pool");
-  const YAML::Node counts = tr["counts"];
-  if (!counts) {
+  std::vector<std::string> pool;
+  if (pool_node) {
+    pool = parse_list(pool_node, "train_tasks.pool");
+  } else {
+    for (const auto* t : catalog_.TasksOf(env_, "train"))
+      pool.push_back(t->name);
+  }
+  if (plan) {
+    // `plan: coverage`: order the pool so that each prefix maximises the
+    // proxy coverage of the test tasks (greedy; envs/coverage).
+    if (!plan.IsScalar() || plan.Scalar() != "coverage") {
+      Error(plan, "train_tasks.plan: expected 'coverage'");
+      return;
+    }
+    std::vector<coverage::Descriptor> candidates, tests;
+    for (const auto& t : pool)
+      candidates.push_back(catalog_.Find(t)->descriptor);
+    for (const auto& t : test_tasks_)
+      tests.push_back(catalog_.Find(t)->descriptor);
+    auto planned = coverage::PlanCoverage(candidates, tests,
+                                          {.budget = 0, .exact_max_pool = 0});
+    if (!planned.ok()) {
+      Error(plan,
+            "train_tasks.plan: " + std::string(planned.status().message()));
+      return;
+    }
+    std::vector<std::string> ordered;
+    for (int i : planned->greedy_order) ordered.push_back(pool[i]);
+    pool = ordered;
+  }
+  const size_t pool_size = pool.size();
+  // A planned pool defaults to every prefix size 1..M.
+  YAML::Node counts(YAML::NodeType::Sequence);
+  const bool have_counts = static_cast<bool>(tr["counts"]);
+  if (have_counts) {
+    counts = tr["counts"];
+  } else if (plan) {
+    for (size_t k = 1; k <= pool_size; ++k) counts.push_back(k);
+  }
+  if (!have_counts && !plan) {
     base_["train_tasks"] = pool;
     return;
   }
@@ -622,10 +661,10 @@ void SweepParser::ParseTasks(const YAML::Node& root) {
     json k = Convert(c, count_spec, "train_tasks.counts");
     values.push_back(k);
     if (k.is_null()) continue;
-    if (k.get<long long>() > static_cast<long long>(pool_node.size())) {
+    if (k.get<long long>() > static_cast<long long>(pool_size)) {
       Error(c, "train_tasks.counts: " + c.Scalar() +
-                   " is larger than the pool (" +
-                   std::to_string(pool_node.size()) + " tasks)");
+                   " is larger than the pool (" + std::to_string(pool_size) +
+                   " tasks)");
       continue;
     }
     std::vector<std::string> first(

@@ -4,6 +4,7 @@
 
 #include "envs/common/file_util.h"
 #include "envs/common/status_matchers.h"
+#include "envs/coverage/coverage.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/sweep.h"
@@ -76,6 +77,44 @@ TEST(SweepScaleTest, DuplicateKeysAreRejectedAtEveryLevel) {
                           "train: {updates: 5, updates: 6}\n",
                           "x.yaml", *catalog),
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("x.yaml:6:")));
+}
+
+// `train_tasks: {plan: coverage}` orders the env's training tasks by the
+// coverage planner: the first task alone covers the test set best.
+TEST(SweepScaleTest, PlanCoverageOrdersThePoolByProxyCoverage) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  ASSERT_OK_AND_ASSIGN(
+      ExpandedSweep sweep,
+      ParseAndExpandSweep("name: p\nenv: smax\nalgorithms: [bc]\nseeds: [0]\n"
+                          "train_tasks: {plan: coverage}\n"
+                          "dataset: {rollouts: 4}\ntrain: {batch_size: 64}\n",
+                          "p.yaml", *catalog));
+  const auto train = catalog->TasksOf("smax", "train");
+  const auto test = catalog->TasksOf("smax", "test");
+  ASSERT_EQ(sweep.num_train, static_cast<int>(train.size()));  // counts 1..M
+  std::vector<coverage::Descriptor> all, tests;
+  for (const auto* t : train) all.push_back(t->descriptor);
+  for (const auto* t : test)
+    all.push_back(t->descriptor), tests.push_back(t->descriptor);
+  ASSERT_OK_AND_ASSIGN(auto normalized, coverage::NormalizeDescriptors(all));
+  std::vector<coverage::Descriptor> norm_tests(
+      normalized.begin() + train.size(), normalized.end());
+  std::map<std::string, double> single_pc;
+  for (size_t i = 0; i < train.size(); ++i) {
+    ASSERT_OK_AND_ASSIGN(single_pc[train[i]->name],
+                         coverage::ProxyCoverage({normalized[i]}, norm_tests));
+  }
+  double best = -1e9;
+  for (const auto& [name, pc] : single_pc) best = std::max(best, pc);
+  bool checked = false;
+  for (const auto& cell : sweep.cells) {
+    const auto& tasks = cell.params["train_tasks"];
+    if (tasks.size() != 1) continue;
+    EXPECT_DOUBLE_EQ(single_pc[tasks[0].get<std::string>()], best)
+        << tasks.dump();
+    checked = true;
+  }
+  EXPECT_TRUE(checked);
 }
 
 // Every paper sweep file parses at paper scale and at its cpu scale.

@@ -19,6 +19,8 @@ namespace mtmarl::sweep {
 struct CatalogTask {
   std::string name;   // full name, "lbf/8x8-2p-2f"
   std::string split;  // "train" | "test"
+  // Proxy-coverage descriptor (envs Task::descriptor values); may be empty.
+  std::vector<double> descriptor;
 };
 
 class TaskCatalog {
