@@ -10,6 +10,7 @@
 #include <signal.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <fstream>
 #include <functional>
 #include <set>
@@ -252,14 +253,12 @@ TEST_F(SlurmLiveTest, SweepCompletesAndCancelledWorkersJobFinishesElsewhere) {
   });
 }
 
-// DISABLED: deploy/slurm/worker-cpu.sbatch and worker-gpu.sbatch run
-// `$(dirname "${BASH_SOURCE[0]}")/worker.sh`, but slurmd runs a *copy* of the
-// batch script from its spool dir (…/spool/job<N>/slurm_script), so the job
-// fails at once with "…/spool/job00001/worker.sh: No such file or
-// directory". Fix in deploy/slurm (e.g. locate worker.sh through
-// $MTMARL_DEPLOY_DIR or $SLURM_SUBMIT_DIR, or inline the body), then enable.
-TEST_F(SlurmLiveTest, DISABLED_SbatchScriptsAsShipped) {
+// The shipped sbatch scripts themselves. slurmd runs a spooled copy of the
+// batch script, so the scripts find worker.sh through MTMARL_SLURM_DIR (or
+// deploy/slurm under the submit directory).
+TEST_F(SlurmLiveTest, SbatchScriptsAsShipped) {
   const std::string dir = e2e::SourceDir() + "/deploy/slurm/";
+  ::setenv("MTMARL_SLURM_DIR", dir.c_str(), 1);
   RunSweepThroughSlurm([&](const std::string& queue) {
     return Sbatch({dir + "worker-" + queue + ".sbatch"});
   });
