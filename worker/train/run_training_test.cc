@@ -1,0 +1,120 @@
+// RunTraining end to end on the real LBF family layout with a synthetic batch
+// source: periodic evaluation on the registered train task, best checkpoint
+// with the layout meta, resume, and EvaluateCheckpoint on a test task.
+#include "worker/train/run_training.h"
+
+#include <gtest/gtest.h>
+
+#include "envs/common/file_util.h"
+#include "envs/common/rng.h"
+#include "envs/common/status_matchers.h"
+#include "worker/eval/evaluator.h"
+
+namespace mtmarl::train {
+namespace {
+
+// Random valid batches in the layout's shape: two real agents, pads after.
+class LayoutSource : public BatchSource {
+ public:
+  LayoutSource(const envs::FamilyLayout& layout, int b, int t)
+      : n_(layout.max_agents()),
+        o_(layout.obs_width()),
+        a_(layout.max_actions()),
+        b_(b),
+        t_(t) {}
+  absl::Status Next(data::Batch* batch) override {
+    batch->Resize(b_, t_, n_, o_, a_);
+    for (size_t j = 0; j < batch->actions.size(); ++j) {
+      const bool real = static_cast<int>(j % n_) < 2;
+      batch->agent_mask[j] = real;
+      batch->actions[j] = real ? static_cast<int32_t>(rng_.Below(a_)) : 0;
+      batch->rewards[j] = real ? rng_.UniformFloat(0, 1) : 0.f;
+      for (int k = 0; k < a_; ++k) batch->legal[j * a_ + k] = real || k == 0;
+      for (int f = 0; f < o_; ++f)
+        batch->obs[j * o_ + f] = real ? rng_.UniformFloat(-1, 1) : 0.f;
+    }
+    for (size_t s = 0; s < batch->terminated.size(); ++s) {
+      batch->terminated[s] = rng_.Bernoulli(0.1);
+      batch->truncated[s] = 0;
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  int n_, o_, a_, b_, t_;
+  Rng rng_{4};
+};
+
+TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("run_training_test"));
+  TrainJobConfig cfg;
+  cfg.env = "lbf";
+  cfg.train_tasks = {"lbf/8x8-2p-2f"};
+  cfg.algorithm.kind = algos::AlgorithmKind::kOryx;
+  cfg.model.embed_dim = 16;
+  cfg.model.num_heads = 2;
+  cfg.train.num_updates = 4;
+  cfg.train.batch_size = 4;
+  cfg.train.seq_len = 3;
+  cfg.train.eval_every = 2;
+  cfg.train.eval_episodes = 4;
+  cfg.train.device = "cpu";
+  cfg.out_dir = dir;
+  cfg.reference_returns = {{"lbf/8x8-2p-2f", 1.0}};
+  RunOptions run;
+  run.source_factory = [](const TrainJobConfig& c,
+                          const envs::FamilyLayout& layout)
+      -> absl::StatusOr<std::unique_ptr<BatchSource>> {
+    return std::unique_ptr<BatchSource>(
+        new LayoutSource(layout, c.train.batch_size, c.train.seq_len));
+  };
+  std::vector<std::string> keys;
+  auto on_metrics = [&](int64_t, const Metrics& m) {
+    for (const auto& [k, v] : m) keys.push_back(k);
+  };
+  ASSERT_OK_AND_ASSIGN(TrainResult r,
+                       RunTraining(cfg, on_metrics, StopToken(), run));
+  EXPECT_EQ(r.steps, 4);
+  EXPECT_GE(r.best_step, 2);
+  EXPECT_NE(
+      std::find(keys.begin(), keys.end(), "eval/lbf/8x8-2p-2f/mean_return"),
+      keys.end());
+  EXPECT_NE(std::find(keys.begin(), keys.end(), "eval/mean_normalised_return"),
+            keys.end());
+  // Resume continues from the checkpoint.
+  cfg.train.num_updates = 6;
+  ASSERT_OK_AND_ASSIGN(TrainResult r2,
+                       RunTraining(cfg, nullptr, StopToken(), run));
+  EXPECT_EQ(r2.steps, 6);
+  // The best checkpoint evaluates on a test task of the same env.
+  eval::EvalJobConfig ec;
+  ec.checkpoint = r.best_checkpoint;
+  ec.device = "cpu";
+  ec.options.episodes = 4;
+  ec.tasks = {"lbf/17x17-8p-10f"};
+  ASSERT_OK_AND_ASSIGN(eval::EvalReport report, eval::EvaluateCheckpoint(ec));
+  ASSERT_EQ(report.tasks.size(), 1u);
+  EXPECT_EQ(report.tasks[0].episodes, 4);
+  // Default training tasks come from the checkpoint.
+  ec.tasks.clear();
+  ASSERT_OK_AND_ASSIGN(eval::EvalReport own, eval::EvaluateCheckpoint(ec));
+  EXPECT_EQ(own.tasks[0].task, "lbf/8x8-2p-2f");
+  EXPECT_NEAR(own.tasks[0].reference_return, 1.0, 1e-12);
+  // Bad input: unknown env, a task of another env, no datasets for the sampler.
+  TrainJobConfig bad = cfg;
+  bad.env = "mujoco";
+  bad.train_tasks.clear();
+  EXPECT_FALSE(RunTraining(bad, nullptr, StopToken(), run).ok());
+  bad = cfg;
+  bad.train_tasks = {"smax/3m"};
+  EXPECT_FALSE(RunTraining(bad, nullptr, StopToken(), run).ok());
+  bad = cfg;
+  bad.out_dir = dir + "/other";
+  EXPECT_THAT(
+      RunTraining(bad, nullptr, StopToken(), RunOptions()).status(),
+      ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
+                                  ::testing::HasSubstr("dataset_dirs")));
+}
+
+}  // namespace
+}  // namespace mtmarl::train
