@@ -22,11 +22,15 @@
 #include "client/ctl/output.h"
 #include "client/ctl/results.h"
 #include "client/ctl/rpc.h"
+#include "client/report/report.h"
 #include "envs/common/file_util.h"
+#include "envs/coverage/coverage.h"
+#include "envs/registry/registry.h"
 #include "fmt/format.h"
 #include "google/protobuf/util/json_util.h"
 #include "mtmarl/v1/coordinator.grpc.pb.h"
 #include "nlohmann/json.hpp"
+#include "server/sweep/sweep.h"
 
 namespace mtmarl::ctl {
 namespace {
@@ -309,10 +313,17 @@ absl::StatusOr<std::vector<v1::Job>> WaitForSweep(Cli& cli,
 // ------------------------------------------------------------------ commands
 
 absl::Status CmdSubmit(Cli& cli, const std::string& file, bool dry_run,
-                       bool wait, const std::string& request_id, bool extend) {
+                       bool wait, const std::string& request_id, bool extend,
+                       const std::string& scale) {
   auto text = ReadFile(file);
   if (!text.ok())
     return absl::NotFoundError("cannot read the sweep file " + file);
+  if (!scale.empty()) {
+    // --scale NAME: the file's `scales: {NAME: {...}}` override set.
+    auto scaled = sweep::ApplySweepScale(*text, scale, file);
+    if (!scaled.ok()) return scaled.status();
+    *text = *std::move(scaled);
+  }
   v1::SubmitRequest req;
   req.set_spec_yaml(*text);
   req.set_file_name(file);
@@ -560,11 +571,11 @@ absl::Status CmdJobs(Cli& cli, const std::string& sweep,
   for (const auto& j : *jobs) {
     if (want_lost && j.lost_count() == 0) continue;
     std::string progress;
-    if (j.progress().total_steps() > 0) {
+    if (j.state() == v1::SUCCEEDED) {
+      progress = "done";
+    } else if (j.progress().total_steps() > 0) {
       progress =
           fmt::format("{}/{}", j.progress().step(), j.progress().total_steps());
-    } else if (j.state() == v1::SUCCEEDED) {
-      progress = "done";
     }
     t.AddRow({j.id(), KindName(j.kind()), StateName(j.state()), j.queue(),
               j.attempt(), j.worker_id(), progress, j.lost_count(),
@@ -834,6 +845,145 @@ absl::StatusOr<std::vector<EvalRow>> FetchEvalRows(
   return out;
 }
 
+// Task names (short or full) of one env, resolved through the registry;
+// empty `names` = the env's tasks of `default_split`.
+absl::StatusOr<std::vector<const envs::Task*>> ResolveTasks(
+    const std::string& env, const std::string& names,
+    envs::Split default_split) {
+  std::vector<const envs::Task*> out;
+  if (names.empty()) return envs::TasksOf(env, default_split);
+  for (absl::string_view n : absl::StrSplit(names, ',', absl::SkipEmpty())) {
+    std::string full(n);
+    if (full.find('/') == std::string::npos) full = env + "/" + full;
+    auto task = envs::FindTask(full);
+    if (!task.ok()) return task.status();
+    if ((*task)->family != env) {
+      return absl::InvalidArgumentError("task " + full + " is not an " + env +
+                                        " task");
+    }
+    out.push_back(*task);
+  }
+  return out;
+}
+
+std::vector<coverage::Descriptor> DescriptorsOf(
+    const std::vector<const envs::Task*>& tasks) {
+  std::vector<coverage::Descriptor> out;
+  for (const auto* t : tasks) {
+    coverage::Descriptor d;
+    for (const auto& [feature, value] : t->descriptor) d.push_back(value);
+    out.push_back(d);
+  }
+  return out;
+}
+
+absl::Status CheckEnv(const std::string& env) {
+  const auto& families = envs::Families();
+  if (std::find(families.begin(), families.end(), env) == families.end()) {
+    return absl::InvalidArgumentError("--env '" + env + "' is not one of " +
+                                      absl::StrJoin(families, ", "));
+  }
+  return absl::OkStatus();
+}
+
+// mtctl coverage: proxy coverage of the test set for each prefix of a
+// training-task order (paper §"Proxy coverage").
+absl::Status CmdCoverage(Cli& cli, const std::string& env,
+                         const std::string& train, const std::string& test) {
+  CALL_OR_RETURN(CheckEnv(env));
+  auto train_tasks = ResolveTasks(env, train, envs::Split::kTrain);
+  if (!train_tasks.ok()) return train_tasks.status();
+  auto test_tasks = ResolveTasks(env, test, envs::Split::kTest);
+  if (!test_tasks.ok()) return test_tasks.status();
+  std::vector<int> order(train_tasks->size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+  auto curve = coverage::CoverageCurve(DescriptorsOf(*train_tasks),
+                                       DescriptorsOf(*test_tasks), order);
+  if (!curve.ok()) return curve.status();
+  Table table;
+  table.columns = {"N", "added task", "PC", "PC / PC(1)"};
+  for (const auto& p : *curve) {
+    table.AddRow({p.num_train_tasks, (*train_tasks)[p.added_task]->scenario,
+                  p.coverage, p.normalized});
+  }
+  cli.Print(table);
+  return absl::OkStatus();
+}
+
+// mtctl plan-coverage: the order in which to add training tasks to maximise
+// the test set's proxy coverage (greedy; exact optimum for small pools).
+absl::Status CmdPlanCoverage(Cli& cli, const std::string& env,
+                             const std::string& pool, const std::string& test,
+                             int budget) {
+  CALL_OR_RETURN(CheckEnv(env));
+  auto pool_tasks = ResolveTasks(env, pool, envs::Split::kTrain);
+  if (!pool_tasks.ok()) return pool_tasks.status();
+  auto test_tasks = ResolveTasks(env, test, envs::Split::kTest);
+  if (!test_tasks.ok()) return test_tasks.status();
+  coverage::PlanConfig config;
+  config.budget = budget;
+  auto plan = coverage::PlanCoverage(DescriptorsOf(*pool_tasks),
+                                     DescriptorsOf(*test_tasks), config);
+  if (!plan.ok()) return plan.status();
+  Table table;
+  table.columns = {"N",          "add (greedy)", "PC greedy",
+                   "PC / PC(1)", "PC optimum",   "optimal set"};
+  for (size_t k = 0; k < plan->greedy_curve.size(); ++k) {
+    const auto& p = plan->greedy_curve[k];
+    nlohmann::json opt = nullptr, opt_set = nullptr;
+    if (k < plan->optimal_coverage.size()) {
+      opt = plan->optimal_coverage[k];
+      std::vector<std::string> names;
+      for (int i : plan->optimal_subsets[k])
+        names.push_back((*pool_tasks)[i]->scenario);
+      opt_set = absl::StrJoin(names, "+");
+    }
+    table.AddRow({p.num_train_tasks, (*pool_tasks)[p.added_task]->scenario,
+                  p.coverage, p.normalized, opt, opt_set});
+  }
+  cli.Print(table);
+  return absl::OkStatus();
+}
+
+// mtctl report: the paper's figures and tables for one sweep (client/report).
+absl::Status CmdReport(Cli& cli, const std::string& sweep_id,
+                       const std::string& out_dir) {
+  ResultsOptions o;
+  o.sweep = sweep_id;
+  o.split = "all";
+  std::map<std::string, std::set<int64_t>> seeds;
+  auto rows = FetchEvalRows(cli, o, &seeds);
+  if (!rows.ok()) return rows.status();
+  if (rows->empty()) {
+    return absl::NotFoundError("sweep " + sweep_id +
+                               " has no evaluation results yet");
+  }
+  report::ReportConfig config;
+  config.out_dir = out_dir;
+  config.title = "mtmarl report: " + sweep_id;
+  // Proxy coverage of each env's test split as its training tasks are added
+  // in the paper's order.
+  std::set<std::string> envs_seen;
+  for (const auto& r : *rows) envs_seen.insert(r.env);
+  for (const auto& env : envs_seen) {
+    const auto train = envs::TasksOf(env, envs::Split::kTrain);
+    const auto test = envs::TasksOf(env, envs::Split::kTest);
+    if (train.empty() || test.empty()) continue;
+    std::vector<int> order(train.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
+    auto curve = coverage::CoverageCurve(DescriptorsOf(train),
+                                         DescriptorsOf(test), order);
+    if (curve.ok()) config.coverage[env] = *curve;
+  }
+  auto files = report::WriteReport(*rows, config);
+  if (!files.ok()) return files.status();
+  for (const auto& f : files->files) std::cout << out_dir << "/" << f << "\n";
+  std::cerr << "report: " << files->files.size() << " files from "
+            << rows->size() << " result rows; open " << out_dir
+            << "/index.html\n";
+  return absl::OkStatus();
+}
+
 absl::Status CmdResults(Cli& cli, ResultsOptions o, const std::string& pivot) {
   if (!pivot.empty())
     CALL_OR_RETURN(ParsePivot(pivot, &o.pivot_rows, &o.pivot_cols));
@@ -1098,8 +1248,12 @@ See docs/cli.md.)");
                      "client id making a retried submit safe");
   submit->add_flag("--extend", extend,
                    "add the new cells of a changed spec to its sweep");
-  submit->callback(run(
-      [&] { return CmdSubmit(cli, file, dry_run, wait, request_id, extend); }));
+  std::string scale;
+  submit->add_option("--scale", scale,
+                     "apply the file's `scales:` override set NAME (e.g. cpu)");
+  submit->callback(run([&] {
+    return CmdSubmit(cli, file, dry_run, wait, request_id, extend, scale);
+  }));
 
   // status
   std::string sweep;
@@ -1208,6 +1362,47 @@ See docs/cli.md.)");
       ro.group_by.push_back(std::string(f));
     }
     return CmdResults(cli, ro, pivot);
+  }));
+
+  // report
+  std::string report_sweep, report_out;
+  auto* report_cmd = app.add_subcommand(
+      "report",
+      "the paper's figures (PNG+SVG), tables (Markdown, LaTeX) and index.html");
+  report_cmd->add_option("sweep", report_sweep, "sweep id or name")->required();
+  report_cmd->add_option("--out,-o", report_out, "output directory")
+      ->required();
+  report_cmd->callback(
+      run([&] { return CmdReport(cli, report_sweep, report_out); }));
+
+  // coverage, plan-coverage (local: no coordinator needed)
+  std::string cov_env, cov_train, cov_test, cov_pool;
+  int cov_budget = 0;
+  auto* coverage_cmd = app.add_subcommand(
+      "coverage",
+      "proxy coverage of the test set as training tasks are added in order");
+  coverage_cmd->add_option("--env", cov_env, "lbf, rware, connector or smax")
+      ->required();
+  coverage_cmd->add_option(
+      "--train", cov_train,
+      "comma list of training tasks in order (default: the paper's)");
+  coverage_cmd->add_option("--test", cov_test,
+                           "comma list of test tasks (default: the paper's)");
+  coverage_cmd->callback(
+      run([&] { return CmdCoverage(cli, cov_env, cov_train, cov_test); }));
+  auto* plan_cmd = app.add_subcommand(
+      "plan-coverage",
+      "the order of training tasks that maximises proxy coverage");
+  plan_cmd->add_option("--env", cov_env, "lbf, rware, connector or smax")
+      ->required();
+  plan_cmd->add_option("--pool", cov_pool,
+                       "candidate tasks (default: the env's training tasks)");
+  plan_cmd->add_option("--test", cov_test,
+                       "comma list of test tasks (default: the paper's)");
+  plan_cmd->add_option("--budget", cov_budget,
+                       "tasks to choose (default: the whole pool)");
+  plan_cmd->callback(run([&] {
+    return CmdPlanCoverage(cli, cov_env, cov_pool, cov_test, cov_budget);
   }));
 
   // workers
