@@ -21,5 +21,7 @@ if(TARGET mtmarl_proto)
     SRCS rpc.cc
     HDRS rpc.h
     DEPS mtmarl_common mtmarl_proto absl::strings absl::status absl::statusor OpenSSL::Crypto)
-  mtmarl_cc_binary(NAME mtctl SRCS main.cc DEPS mtmarl_ctl_core mtmarl_ctl_rpc CLI11::CLI11)
+  mtmarl_cc_binary(NAME mtctl SRCS main.cc
+    DEPS mtmarl_ctl_core mtmarl_ctl_rpc mtmarl_sweep mtmarl_report mtmarl_coverage mtmarl_envs
+         CLI11::CLI11)
 endif()
