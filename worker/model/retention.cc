@@ -132,7 +132,12 @@ torch::Tensor RecurrentStepAll(const torch::Tensor& q, const torch::Tensor& k,
 
 torch::Tensor RecurrentStepOne(const torch::Tensor& q, const torch::Tensor& k,
                                const torch::Tensor& v, torch::Tensor& state) {
-  state = state + k.unsqueeze(-1) * v.unsqueeze(-2);
+  if (torch::GradMode::is_enabled() &&
+      (state.requires_grad() || k.requires_grad())) {
+    state = state + k.unsqueeze(-1) * v.unsqueeze(-2);
+  } else {
+    state.addcmul_(k.unsqueeze(-1), v.unsqueeze(-2));  // execution: in place
+  }
   // q S as a broadcast multiply-reduce: faster on CPU than E*H tiny
   // 1 x hs x hs matrix products (batched GEMM overhead per matrix).
   return (q.unsqueeze(-1) * state).sum(-2);
