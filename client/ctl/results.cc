@@ -145,8 +145,9 @@ std::optional<nlohmann::json> RowField(const EvalRow& row,
 
 std::set<std::string> KnownFields(const std::vector<EvalRow>& rows) {
   std::set<std::string> known = {
-      "algo", "seed",      "task",       "split",    "env",        "sweep",
-      "job",  "train_job", "checkpoint", "episodes", "normalized", "return"};
+      "algo",     "algorithm",  "seed",  "task",      "split",
+      "env",      "sweep",      "job",   "train_job", "checkpoint",
+      "episodes", "normalized", "return"};
   for (const auto& r : rows) {
     for (const auto& [k, v] : r.params) {
       known.insert(k);

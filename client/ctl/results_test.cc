@@ -147,9 +147,9 @@ TEST(ResultsTest, WhereFilterAndRaw) {
 
 TEST(ResultsTest, PivotGivesPaperTable) {
   ResultsOptions o;
-  ASSERT_TRUE(
-      ParsePivot("rows=train_tasks,cols=algo", &o.pivot_rows, &o.pivot_cols)
-          .ok());
+  ASSERT_TRUE(ParsePivot("rows=train_tasks,cols=algorithm", &o.pivot_rows,
+                         &o.pivot_cols)
+                  .ok());
   ASSERT_OK_AND_ASSIGN(Table t, ComputeResults(Rows(), o));
   EXPECT_EQ(t.columns, (std::vector<std::string>{
                            "train_tasks", "bc mean", "bc stderr", "bc n",
@@ -167,7 +167,7 @@ TEST(ResultsTest, BadOptionsAreRejected) {
   o.group_by = {"seed"};
   EXPECT_THAT(ComputeResults(Rows(), o),
               StatusIs(absl::StatusCode::kInvalidArgument));
-  o.group_by = {"algorithm"};
+  o.group_by = {"algoritm"};
   EXPECT_THAT(
       ComputeResults(Rows(), o),
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("unknown field")));
