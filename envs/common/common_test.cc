@@ -43,7 +43,8 @@ absl::StatusOr<int> AssignExisting(int x) {
 
 TEST(StatusMacrosTest, ReturnIfErrorStopsAtFirstError) {
   int calls = 0;
-  EXPECT_THAT(CheckTwice(-1, &calls), StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(CheckTwice(-1, &calls),
+              StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_EQ(calls, 1);
   calls = 0;
   EXPECT_THAT(CheckTwice(3, &calls), IsOk());
@@ -51,7 +52,8 @@ TEST(StatusMacrosTest, ReturnIfErrorStopsAtFirstError) {
 }
 
 TEST(StatusMacrosTest, AssignOrReturnPropagatesErrorAndValue) {
-  EXPECT_THAT(Doubled(-5), StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("positive")));
+  EXPECT_THAT(Doubled(-5), StatusIs(absl::StatusCode::kInvalidArgument,
+                                    HasSubstr("positive")));
   ASSERT_OK_AND_ASSIGN(int value, Doubled(21));
   EXPECT_EQ(value, 42);
   EXPECT_THAT(AssignExisting(0), Not(IsOk()));
@@ -62,14 +64,18 @@ TEST(StatusMatchersTest, MatchersRejectWrongCodeAndMessage) {
   const absl::Status not_found = absl::NotFoundError("no such task 'lbf/x'");
   EXPECT_THAT(not_found, Not(IsOk()));
   EXPECT_THAT(not_found, Not(StatusIs(absl::StatusCode::kInvalidArgument)));
-  EXPECT_THAT(not_found, Not(StatusIs(absl::StatusCode::kNotFound, HasSubstr("rware"))));
-  EXPECT_THAT(not_found, StatusIs(absl::StatusCode::kNotFound, HasSubstr("lbf/x")));
+  EXPECT_THAT(not_found,
+              Not(StatusIs(absl::StatusCode::kNotFound, HasSubstr("rware"))));
+  EXPECT_THAT(not_found,
+              StatusIs(absl::StatusCode::kNotFound, HasSubstr("lbf/x")));
   EXPECT_THAT(absl::OkStatus(), Not(StatusIs(absl::StatusCode::kNotFound)));
 }
 
 TEST(StatusMacrosTest, AnnotateKeepsCode) {
-  const absl::Status s = Annotate(absl::DataLossError("bad hash"), "reading chunk 3");
-  EXPECT_THAT(s, StatusIs(absl::StatusCode::kDataLoss, "reading chunk 3: bad hash"));
+  const absl::Status s =
+      Annotate(absl::DataLossError("bad hash"), "reading chunk 3");
+  EXPECT_THAT(
+      s, StatusIs(absl::StatusCode::kDataLoss, "reading chunk 3: bad hash"));
   EXPECT_THAT(Annotate(absl::OkStatus(), "x"), IsOk());
 }
 
@@ -112,7 +118,8 @@ TEST(RngTest, StateRoundTripsAndBadStateIsRejected) {
   Rng b(999);
   ASSERT_OK(b.RestoreState(a.SerializeState()));
   EXPECT_EQ(a.Next(), b.Next());
-  EXPECT_THAT(b.RestoreState("garbage"), StatusIs(absl::StatusCode::kInvalidArgument));
+  EXPECT_THAT(b.RestoreState("garbage"),
+              StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(b.RestoreState("xoshiro256ss:" + std::string(64, 'z')),
               StatusIs(absl::StatusCode::kInvalidArgument));
 }
@@ -124,7 +131,8 @@ TEST(FileUtilTest, AtomicWriteThenRead) {
   ASSERT_OK(WriteFileAtomic(path, "world"));
   ASSERT_OK_AND_ASSIGN(std::string text, ReadFile(path));
   EXPECT_EQ(text, "world");
-  EXPECT_THAT(ReadFile(dir + "/missing"), StatusIs(absl::StatusCode::kNotFound));
+  EXPECT_THAT(ReadFile(dir + "/missing"),
+              StatusIs(absl::StatusCode::kNotFound));
   EXPECT_THAT(WriteFileAtomic(dir + "/no/such/dir/x", "y"), Not(IsOk()));
   ASSERT_OK(RemoveAll(dir));
 }

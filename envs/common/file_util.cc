@@ -15,11 +15,15 @@
 namespace mtmarl {
 namespace {
 
-absl::Status ErrnoError(absl::string_view what, const std::string& path, int err) {
-  std::string message = absl::StrCat(what, " '", path, "': ", std::strerror(err));
+absl::Status ErrnoError(absl::string_view what, const std::string& path,
+                        int err) {
+  std::string message =
+      absl::StrCat(what, " '", path, "': ", std::strerror(err));
   if (err == ENOENT) return absl::NotFoundError(message);
-  if (err == EACCES || err == EPERM || err == EROFS) return absl::PermissionDeniedError(message);
-  if (err == ENOSPC || err == EDQUOT) return absl::ResourceExhaustedError(message);
+  if (err == EACCES || err == EPERM || err == EROFS)
+    return absl::PermissionDeniedError(message);
+  if (err == ENOSPC || err == EDQUOT)
+    return absl::ResourceExhaustedError(message);
   return absl::InternalError(message);
 }
 
@@ -34,13 +38,16 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
   return buffer.str();
 }
 
-absl::Status WriteFileAtomic(const std::string& path, absl::string_view contents) {
+absl::Status WriteFileAtomic(const std::string& path,
+                             absl::string_view contents) {
   const std::string tmp = absl::StrCat(path, ".tmp.", getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  const int fd =
+      ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) return ErrnoError("cannot create", tmp, errno);
   size_t written = 0;
   while (written < contents.size()) {
-    const ssize_t n = ::write(fd, contents.data() + written, contents.size() - written);
+    const ssize_t n =
+        ::write(fd, contents.data() + written, contents.size() - written);
     if (n < 0) {
       if (errno == EINTR) continue;
       const int err = errno;
@@ -72,8 +79,10 @@ absl::Status MakeDirs(const std::string& path) {
 
 absl::StatusOr<std::string> MakeTempDir(absl::string_view prefix) {
   const char* base = std::getenv("TMPDIR");
-  std::string templ = absl::StrCat(base != nullptr ? base : "/tmp", "/", prefix, "XXXXXX");
-  if (::mkdtemp(templ.data()) == nullptr) return ErrnoError("cannot create temp dir", templ, errno);
+  std::string templ =
+      absl::StrCat(base != nullptr ? base : "/tmp", "/", prefix, "XXXXXX");
+  if (::mkdtemp(templ.data()) == nullptr)
+    return ErrnoError("cannot create temp dir", templ, errno);
   return templ;
 }
 

@@ -18,7 +18,8 @@ namespace mtmarl {
 absl::StatusOr<std::string> ReadFile(const std::string& path);
 
 // Writes `contents` to `path` atomically (temp file + fsync + rename).
-absl::Status WriteFileAtomic(const std::string& path, absl::string_view contents);
+absl::Status WriteFileAtomic(const std::string& path,
+                             absl::string_view contents);
 
 // Creates a directory and its parents (like mkdir -p).
 absl::Status MakeDirs(const std::string& path);

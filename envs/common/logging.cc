@@ -37,11 +37,16 @@ std::string& Component() {
 
 const char* LevelName(LogLevel level) {
   switch (level) {
-    case LogLevel::kDebug: return "debug";
-    case LogLevel::kInfo: return "info";
-    case LogLevel::kWarning: return "warning";
-    case LogLevel::kError: return "error";
-    case LogLevel::kFatal: return "fatal";
+    case LogLevel::kDebug:
+      return "debug";
+    case LogLevel::kInfo:
+      return "info";
+    case LogLevel::kWarning:
+      return "warning";
+    case LogLevel::kError:
+      return "error";
+    case LogLevel::kFatal:
+      return "fatal";
   }
   return "info";
 }
@@ -77,23 +82,26 @@ LogMessage::~LogMessage() {
     std::strftime(ts, sizeof(ts), "%Y-%m-%dT%H:%M:%S", &local);
     char frac[16];
     std::snprintf(frac, sizeof(frac), ".%06ld", static_cast<long>(tv.tv_usec));
-    nlohmann::json j = {{"ts", std::string(ts) + frac},
-                        {"level", LevelName(level_)},
-                        {"pid", getpid()},
-                        {"src", std::string(Basename(file_)) + ":" + std::to_string(line_)},
-                        {"msg", stream_.str()}};
+    nlohmann::json j = {
+        {"ts", std::string(ts) + frac},
+        {"level", LevelName(level_)},
+        {"pid", getpid()},
+        {"src", std::string(Basename(file_)) + ":" + std::to_string(line_)},
+        {"msg", stream_.str()}};
     {
       std::lock_guard<std::mutex> lock(g_mutex);
       if (!Component().empty()) j["component"] = Component();
     }
-    line = j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
+    line =
+        j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
   } else {
     char prefix[96];
-    std::snprintf(prefix, sizeof(prefix), "%c%04d%02d%02d %02d:%02d:%02d.%06ld %d %s:%d] ",
-                  "DIWEF"[static_cast<int>(level_)], local.tm_year + 1900, local.tm_mon + 1,
-                  local.tm_mday, local.tm_hour, local.tm_min, local.tm_sec,
-                  static_cast<long>(tv.tv_usec), static_cast<int>(getpid()), Basename(file_),
-                  line_);
+    std::snprintf(prefix, sizeof(prefix),
+                  "%c%04d%02d%02d %02d:%02d:%02d.%06ld %d %s:%d] ",
+                  "DIWEF"[static_cast<int>(level_)], local.tm_year + 1900,
+                  local.tm_mon + 1, local.tm_mday, local.tm_hour, local.tm_min,
+                  local.tm_sec, static_cast<long>(tv.tv_usec),
+                  static_cast<int>(getpid()), Basename(file_), line_);
     line = prefix + stream_.str() + "\n";
   }
   {

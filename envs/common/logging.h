@@ -18,7 +18,13 @@
 
 namespace mtmarl {
 
-enum class LogLevel { kDebug = 0, kInfo = 1, kWarning = 2, kError = 3, kFatal = 4 };
+enum class LogLevel {
+  kDebug = 0,
+  kInfo = 1,
+  kWarning = 2,
+  kError = 3,
+  kFatal = 4
+};
 enum class LogFormat { kText, kJson };
 
 void SetMinLogLevel(LogLevel level);
@@ -59,22 +65,22 @@ struct LogVoidify {
 #define MT_LOG_LEVEL_ERROR ::mtmarl::LogLevel::kError
 #define MT_LOG_LEVEL_FATAL ::mtmarl::LogLevel::kFatal
 
-#define MT_LOG(severity)                                             \
-  (MT_LOG_LEVEL_##severity < ::mtmarl::MinLogLevel())                \
-      ? (void)0                                                      \
-      : ::mtmarl::internal::LogVoidify() &                           \
-            ::mtmarl::internal::LogMessage(MT_LOG_LEVEL_##severity,  \
-                                           __FILE__, __LINE__)       \
+#define MT_LOG(severity)                                                      \
+  (MT_LOG_LEVEL_##severity < ::mtmarl::MinLogLevel())                         \
+      ? (void)0                                                               \
+      : ::mtmarl::internal::LogVoidify() &                                    \
+            ::mtmarl::internal::LogMessage(MT_LOG_LEVEL_##severity, __FILE__, \
+                                           __LINE__)                          \
                 .stream()
 
 // Invariant check: logs and aborts when `cond` is false. For programming
 // errors only; recoverable errors return absl::Status.
-#define MT_CHECK(cond)                                                   \
-  (cond) ? (void)0                                                       \
-         : ::mtmarl::internal::LogVoidify() &                            \
+#define MT_CHECK(cond)                                                    \
+  (cond) ? (void)0                                                        \
+         : ::mtmarl::internal::LogVoidify() &                             \
                ::mtmarl::internal::LogMessage(::mtmarl::LogLevel::kFatal, \
-                                              __FILE__, __LINE__)        \
-                       .stream()                                         \
+                                              __FILE__, __LINE__)         \
+                       .stream()                                          \
                    << "Check failed: " #cond " "
 
 #endif  // MTMARL_ENVS_COMMON_LOGGING_H_

@@ -6,7 +6,8 @@
 
 namespace mtmarl {
 
-Progress::Progress(std::string label, int64_t total, std::string unit, bool enabled)
+Progress::Progress(std::string label, int64_t total, std::string unit,
+                   bool enabled)
     : label_(std::move(label)),
       total_(total),
       unit_(std::move(unit)),
@@ -37,13 +38,16 @@ void Progress::Finish() {
   if (finished_) return;
   finished_ = true;
   const double secs =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start_)
+          .count();
   if (callback_) callback_(done_.load(), total_);
   if (!enabled_) return;
-  std::fprintf(stderr, "%s%s: %lld/%lld %s in %.1fs (%.1f %s/s)\n", tty_ ? "\r\033[K" : "",
-               label_.c_str(), static_cast<long long>(done_.load()),
+  std::fprintf(stderr, "%s%s: %lld/%lld %s in %.1fs (%.1f %s/s)\n",
+               tty_ ? "\r\033[K" : "", label_.c_str(),
+               static_cast<long long>(done_.load()),
                static_cast<long long>(total_), unit_.c_str(), secs,
-               secs > 0 ? static_cast<double>(done_.load()) / secs : 0.0, unit_.c_str());
+               secs > 0 ? static_cast<double>(done_.load()) / secs : 0.0,
+               unit_.c_str());
 }
 
 void Progress::MaybeReport(bool force) {
@@ -64,16 +68,18 @@ void Progress::MaybeReport(bool force) {
   const double eta = rate > 0 ? static_cast<double>(total_ - done) / rate : 0.0;
   if (tty_) {
     constexpr int kWidth = 30;
-    const int filled = total_ > 0 ? static_cast<int>(kWidth * done / total_) : 0;
+    const int filled =
+        total_ > 0 ? static_cast<int>(kWidth * done / total_) : 0;
     std::string bar(filled, '#');
     bar.append(kWidth - filled, '.');
-    std::fprintf(stderr, "\r\033[K%s [%s] %lld/%lld %s  %.1f/s  eta %.0fs", label_.c_str(),
-                 bar.c_str(), static_cast<long long>(done), static_cast<long long>(total_),
-                 unit_.c_str(), rate, eta);
+    std::fprintf(stderr, "\r\033[K%s [%s] %lld/%lld %s  %.1f/s  eta %.0fs",
+                 label_.c_str(), bar.c_str(), static_cast<long long>(done),
+                 static_cast<long long>(total_), unit_.c_str(), rate, eta);
   } else {
-    std::fprintf(stderr, "%s: %lld/%lld %s (%d%%, %.1f/s, eta %.0fs)\n", label_.c_str(),
-                 static_cast<long long>(done), static_cast<long long>(total_), unit_.c_str(),
-                 decile * 10, rate, eta);
+    std::fprintf(stderr, "%s: %lld/%lld %s (%d%%, %.1f/s, eta %.0fs)\n",
+                 label_.c_str(), static_cast<long long>(done),
+                 static_cast<long long>(total_), unit_.c_str(), decile * 10,
+                 rate, eta);
   }
   std::fflush(stderr);
 }

@@ -20,7 +20,8 @@ class Progress {
  public:
   // `total` units of work named `unit` ("episodes", "updates").
   // `enabled` = false silences terminal output (the callback still fires).
-  Progress(std::string label, int64_t total, std::string unit, bool enabled = true);
+  Progress(std::string label, int64_t total, std::string unit,
+           bool enabled = true);
   ~Progress();
   Progress(const Progress&) = delete;
   Progress& operator=(const Progress&) = delete;

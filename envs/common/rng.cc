@@ -50,16 +50,20 @@ double Rng::Normal() {
 
 std::string Rng::SerializeState() const {
   char buf[100];
-  std::snprintf(buf, sizeof(buf), "xoshiro256ss:%016" PRIx64 "%016" PRIx64 "%016" PRIx64
-                "%016" PRIx64, s_[0], s_[1], s_[2], s_[3]);
+  std::snprintf(buf, sizeof(buf),
+                "xoshiro256ss:%016" PRIx64 "%016" PRIx64 "%016" PRIx64
+                "%016" PRIx64,
+                s_[0], s_[1], s_[2], s_[3]);
   return buf;
 }
 
 absl::Status Rng::RestoreState(const std::string& state) {
   const std::string kPrefix = "xoshiro256ss:";
-  if (state.size() != kPrefix.size() + 64 || state.compare(0, kPrefix.size(), kPrefix) != 0) {
+  if (state.size() != kPrefix.size() + 64 ||
+      state.compare(0, kPrefix.size(), kPrefix) != 0) {
     return absl::InvalidArgumentError(
-        absl::StrCat("RNG state '", state, "' is not of the form xoshiro256ss:<64 hex digits>"));
+        absl::StrCat("RNG state '", state,
+                     "' is not of the form xoshiro256ss:<64 hex digits>"));
   }
   std::array<uint64_t, 4> words;
   for (int i = 0; i < 4; ++i) {
@@ -67,11 +71,13 @@ absl::Status Rng::RestoreState(const std::string& state) {
     char* end = nullptr;
     words[i] = std::strtoull(hex.c_str(), &end, 16);
     if (end != hex.c_str() + 16) {
-      return absl::InvalidArgumentError(absl::StrCat("RNG state has a bad hex word '", hex, "'"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("RNG state has a bad hex word '", hex, "'"));
     }
   }
   if (words[0] == 0 && words[1] == 0 && words[2] == 0 && words[3] == 0) {
-    return absl::InvalidArgumentError("RNG state is all zeros, which xoshiro cannot leave");
+    return absl::InvalidArgumentError(
+        "RNG state is all zeros, which xoshiro cannot leave");
   }
   s_ = words;
   return absl::OkStatus();

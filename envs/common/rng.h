@@ -47,7 +47,9 @@ class Rng {
 
   // UniformRandomBitGenerator interface, so std::shuffle etc. work.
   static constexpr uint64_t min() { return 0; }
-  static constexpr uint64_t max() { return std::numeric_limits<uint64_t>::max(); }
+  static constexpr uint64_t max() {
+    return std::numeric_limits<uint64_t>::max();
+  }
   uint64_t operator()() { return Next(); }
 
   // Uniform integer in [0, n). REQUIRES: n > 0. Unbiased (Lemire's method).

@@ -22,17 +22,17 @@
 
 // Evaluates `expr` (an absl::Status) and returns it from the enclosing
 // function if it is not OK.
-#define RETURN_IF_ERROR(expr)                                      \
-  do {                                                             \
-    ::absl::Status mtmarl_status_ = (expr);                        \
-    if (!mtmarl_status_.ok()) return mtmarl_status_;               \
+#define RETURN_IF_ERROR(expr)                        \
+  do {                                               \
+    ::absl::Status mtmarl_status_ = (expr);          \
+    if (!mtmarl_status_.ok()) return mtmarl_status_; \
   } while (0)
 
 // Evaluates `rexpr` (an absl::StatusOr<T>); on error returns its status from
 // the enclosing function, otherwise moves the value into `lhs`, which may be a
 // declaration (`ASSIGN_OR_RETURN(auto x, F())`) or an existing variable.
-#define ASSIGN_OR_RETURN(lhs, rexpr)                                        \
-  MTMARL_ASSIGN_OR_RETURN_IMPL_(                                            \
+#define ASSIGN_OR_RETURN(lhs, rexpr) \
+  MTMARL_ASSIGN_OR_RETURN_IMPL_(     \
       MTMARL_STATUS_CONCAT_(mtmarl_statusor_, __LINE__), lhs, rexpr)
 
 #define MTMARL_ASSIGN_OR_RETURN_IMPL_(statusor, lhs, rexpr) \
@@ -43,7 +43,8 @@
 namespace mtmarl {
 
 // Prepends context to a non-OK status, keeping its code:
-//   return Annotate(status, "reading dataset 'x'");  ->  "reading dataset 'x': <msg>"
+//   return Annotate(status, "reading dataset 'x'");  ->  "reading dataset 'x':
+//   <msg>"
 absl::Status Annotate(const absl::Status& status, absl::string_view context);
 
 }  // namespace mtmarl

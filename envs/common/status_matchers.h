@@ -4,8 +4,8 @@
 // has no absl_testing::IsOk / StatusIs). Test-only: link mtmarl_testing.
 //
 //   EXPECT_THAT(Load(path), IsOk());
-//   EXPECT_THAT(Load(bad), StatusIs(absl::StatusCode::kNotFound, HasSubstr("x")));
-//   ASSERT_OK_AND_ASSIGN(auto env, MakeEnv("lbf/8x8-2p-2f"));
+//   EXPECT_THAT(Load(bad), StatusIs(absl::StatusCode::kNotFound,
+//   HasSubstr("x"))); ASSERT_OK_AND_ASSIGN(auto env, MakeEnv("lbf/8x8-2p-2f"));
 #ifndef MTMARL_ENVS_COMMON_STATUS_MATCHERS_H_
 #define MTMARL_ENVS_COMMON_STATUS_MATCHERS_H_
 
@@ -21,7 +21,9 @@
 namespace mtmarl::testing {
 namespace internal {
 
-inline const absl::Status& GetStatus(const absl::Status& status) { return status; }
+inline const absl::Status& GetStatus(const absl::Status& status) {
+  return status;
+}
 template <typename T>
 const absl::Status& GetStatus(const absl::StatusOr<T>& status_or) {
   return status_or.status();
@@ -49,8 +51,8 @@ MATCHER_P2(StatusIs, code, message_matcher,
   const absl::Status& status = internal::GetStatus(arg);
   *result_listener << "status is " << status;
   return status.code() == code &&
-         ::testing::ExplainMatchResult(message_matcher, std::string(status.message()),
-                                       result_listener);
+         ::testing::ExplainMatchResult(
+             message_matcher, std::string(status.message()), result_listener);
 }
 
 }  // namespace mtmarl::testing
@@ -59,8 +61,8 @@ MATCHER_P2(StatusIs, code, message_matcher,
 #define MTMARL_TEST_CONCAT_(a, b) MTMARL_TEST_CONCAT_INNER_(a, b)
 
 // Asserts that `rexpr` (a StatusOr) is OK and moves its value into `lhs`.
-#define ASSERT_OK_AND_ASSIGN(lhs, rexpr)                                   \
-  MTMARL_ASSERT_OK_AND_ASSIGN_IMPL_(                                       \
+#define ASSERT_OK_AND_ASSIGN(lhs, rexpr) \
+  MTMARL_ASSERT_OK_AND_ASSIGN_IMPL_(     \
       MTMARL_TEST_CONCAT_(mtmarl_test_statusor_, __LINE__), lhs, rexpr)
 #define MTMARL_ASSERT_OK_AND_ASSIGN_IMPL_(statusor, lhs, rexpr) \
   auto statusor = (rexpr);                                      \

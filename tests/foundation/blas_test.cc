@@ -3,8 +3,8 @@
 // process actually mapped (resolving the libblas.so.3 alternatives symlink).
 #include <torch/torch.h>
 
-#include <fstream>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <string>
 
@@ -34,10 +34,12 @@ TEST(BlasTest, LibTorchUsesOpenBlas) {
   const auto b = torch::randn({256, 256});
   const auto c = torch::mm(a, b);
   // Sanity: the GEMM is right (compare one entry with a dot product).
-  EXPECT_NEAR(c[3][5].item<float>(), torch::dot(a[3], b.t()[5]).item<float>(), 1e-3);
+  EXPECT_NEAR(c[3][5].item<float>(), torch::dot(a[3], b.t()[5]).item<float>(),
+              1e-3);
 
   const auto libs = MappedBlasLibraries();
-  ASSERT_FALSE(libs.empty()) << "no BLAS library is mapped into this LibTorch process";
+  ASSERT_FALSE(libs.empty())
+      << "no BLAS library is mapped into this LibTorch process";
   bool openblas = false;
   for (const auto& lib : libs) {
     EXPECT_EQ(lib.find("/blas/"), std::string::npos)

@@ -18,9 +18,11 @@ TEST(ProtoTest, GeneratedMessagesRoundTrip) {
   EXPECT_EQ(parsed.version(), "0.1.0");
   EXPECT_EQ(parsed.uptime_seconds(), 12);
   // The service descriptor is generated and names its RPCs.
-  EXPECT_STREQ(mtmarl::v1::Coordinator::service_full_name(), "mtmarl.v1.Coordinator");
+  EXPECT_STREQ(mtmarl::v1::Coordinator::service_full_name(),
+               "mtmarl.v1.Coordinator");
   const auto* service =
-      mtmarl::v1::ServerInfo::descriptor()->file()->FindServiceByName("Coordinator");
+      mtmarl::v1::ServerInfo::descriptor()->file()->FindServiceByName(
+          "Coordinator");
   ASSERT_NE(service, nullptr);
   EXPECT_NE(service->FindMethodByName("GetServerInfo"), nullptr);
 }

@@ -21,8 +21,10 @@ int main(int argc, char** argv) {
     std::error_code ec;
     for (const auto& entry : std::filesystem::directory_iterator(argv[i], ec)) {
       std::ifstream in(entry.path(), std::ios::binary);
-      std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-      LLVMFuzzerTestOneInput(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size());
+      std::string bytes((std::istreambuf_iterator<char>(in)),
+                        std::istreambuf_iterator<char>());
+      LLVMFuzzerTestOneInput(reinterpret_cast<const uint8_t*>(bytes.data()),
+                             bytes.size());
       ++inputs;
       for (int m = 0; m < 300; ++m) {
         std::string mutated = bytes;
@@ -30,9 +32,15 @@ int main(int argc, char** argv) {
         for (int e = 0; e < edits && !mutated.empty(); ++e) {
           const size_t pos = rng.Below(mutated.size());
           switch (rng.Below(3)) {
-            case 0: mutated[pos] = static_cast<char>(rng.Below(256)); break;
-            case 1: mutated.erase(pos, 1 + rng.Below(8)); break;
-            default: mutated.insert(pos, 1, "{}[]:,\"0-\n a"[rng.Below(13)]); break;
+            case 0:
+              mutated[pos] = static_cast<char>(rng.Below(256));
+              break;
+            case 1:
+              mutated.erase(pos, 1 + rng.Below(8));
+              break;
+            default:
+              mutated.insert(pos, 1, "{}[]:,\"0-\n a"[rng.Below(13)]);
+              break;
           }
         }
         LLVMFuzzerTestOneInput(reinterpret_cast<const uint8_t*>(mutated.data()),

@@ -16,7 +16,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string text(reinterpret_cast<const char*>(data), size);
   mtmarl::sweep::ExpandOptions options;
   options.max_jobs = 5000;  // keep each input cheap
-  auto result = mtmarl::sweep::ParseAndExpandSweep(text, "fuzz.yaml", *catalog, options);
-  if (result.ok() && result->jobs.empty()) __builtin_trap();  // a valid sweep has jobs
+  auto result =
+      mtmarl::sweep::ParseAndExpandSweep(text, "fuzz.yaml", *catalog, options);
+  if (result.ok() && result->jobs.empty())
+    __builtin_trap();  // a valid sweep has jobs
   return 0;
 }
