@@ -95,7 +95,11 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
            {"cql_alpha", "cql_alpha"}}) {
     if (tr.contains(from)) j["algorithm"][to] = tr[from];
   }
-  if (!ab.value("shuffle_agents", true)) j["algorithm"]["permutation"] = "none";
+  // The paper ablates masking and shuffling together.
+  if (!ab.value("shuffle_agents", true)) {
+    j["algorithm"]["permutation"] = "none";
+    j["mask_padding"] = false;
+  }
   j["model"] = json::object();
   if (mo.contains("embed_dim")) j["model"]["embed_dim"] = mo["embed_dim"];
   if (mo.contains("heads")) j["model"]["num_heads"] = mo["heads"];
@@ -119,19 +123,9 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   j["train"]["seed"] = p.value("seed", 0);
   j["train"]["device"] = ctx.device();
   j["train"]["torch_threads"] = std::max(1, ctx.threads());
-  const std::string quality =
-      p.value("dataset", json::object()).value("quality", "all");
-  if (quality != "all") {
-    notes->push_back(
-        "dataset.quality '" + quality +
-        "' is not applied: RunTraining has no quality filter yet, so training "
-        "uses every rollout");
-  }
-  if (!ab.value("balanced_batching", true)) {
-    notes->push_back(
-        "ablations.balanced_batching = false is not supported by the sampler; "
-        "batches stay task-balanced");
-  }
+  // Dataset subset and the paper's ablations go to the sampler.
+  j["quality"] = p.value("dataset", json::object()).value("quality", "all");
+  j["balance_tasks"] = ab.value("balanced_batching", true);
   // Datasets: one input per train task.
   json dirs = json::array();
   json refs = json::object();

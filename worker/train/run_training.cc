@@ -139,6 +139,10 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
     sc.pads_last =
         config.algorithm.permutation == algos::PermutationMode::kPadsLast;
     sc.layout_scope = data::SamplerConfig::LayoutScope::kFamily;
+    ASSIGN_OR_RETURN(sc.quality, data::ParseQualityFilter(config.quality));
+    sc.max_rollouts = config.max_rollouts;
+    sc.balance_tasks = config.balance_tasks;
+    sc.mask_padding = config.mask_padding;
     ASSIGN_OR_RETURN(auto sampler,
                      data::Sampler::Create(sc, config.dataset_dirs));
     if (sampler->layout().obs_width() != layout.obs_width() ||

@@ -148,8 +148,11 @@ absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
 
 absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
   static const std::set<std::string> kKeys = {
-      "env",   "train_tasks", "dataset_dirs",  "algorithm",        "model",
-      "train", "out_dir",     "with_agent_id", "reference_returns"};
+      "env",         "train_tasks",   "dataset_dirs",
+      "algorithm",   "model",         "train",
+      "out_dir",     "with_agent_id", "reference_returns",
+      "quality",     "max_rollouts",  "balance_tasks",
+      "mask_padding"};
   if (auto s = CheckKeys(j, kKeys, "job config"); !s.ok()) return s;
   TrainJobConfig c;
   try {
@@ -166,6 +169,19 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
     }
     c.out_dir = j.value("out_dir", c.out_dir);
     c.with_agent_id = j.value("with_agent_id", c.with_agent_id);
+    c.quality = j.value("quality", c.quality);
+    if (c.quality != "all" && c.quality != "low" && c.quality != "high") {
+      return absl::InvalidArgumentError(
+          "job config: 'quality' must be all, low or high, got '" + c.quality +
+          "'");
+    }
+    c.max_rollouts = j.value("max_rollouts", c.max_rollouts);
+    if (c.max_rollouts < 0) {
+      return absl::InvalidArgumentError(
+          "job config: 'max_rollouts' must be >= 0");
+    }
+    c.balance_tasks = j.value("balance_tasks", c.balance_tasks);
+    c.mask_padding = j.value("mask_padding", c.mask_padding);
     if (j.contains("reference_returns")) {
       c.reference_returns =
           j.at("reference_returns").get<std::map<std::string, double>>();
@@ -223,6 +239,10 @@ nlohmann::json TrainJobConfigToJson(const TrainJobConfig& c) {
                         {"train", TrainConfigToJson(c.train)},
                         {"out_dir", c.out_dir},
                         {"with_agent_id", c.with_agent_id},
+                        {"quality", c.quality},
+                        {"max_rollouts", c.max_rollouts},
+                        {"balance_tasks", c.balance_tasks},
+                        {"mask_padding", c.mask_padding},
                         {"reference_returns", c.reference_returns}};
 }
 

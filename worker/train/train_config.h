@@ -55,6 +55,11 @@ struct TrainJobConfig {
   TrainConfig train;
   std::string out_dir;        // checkpoints land here
   bool with_agent_id = true;  // one-hot id of size N_max (og-marl)
+  // Dataset selection and the paper's ablations, passed to the sampler:
+  std::string quality = "all";  // all | low (first 2/3 of rollouts) | high
+  int max_rollouts = 0;         // 0 = every rollout (dataset-size sweeps)
+  bool balance_tasks = true;    // false: the task-balanced batching ablation
+  bool mask_padding = true;     // false: the masking ablation
   // Reference returns for normalised scores (per task name); optional.
   std::map<std::string, double> reference_returns;
 };

@@ -275,6 +275,24 @@ TEST(TrainerTest, BadConfigsAreRejected) {
   ASSERT_OK_AND_ASSIGN(TrainJobConfig round,
                        TrainJobConfigFromJson(TrainJobConfigToJson(cfg)));
   EXPECT_EQ(round.train_tasks, cfg.train_tasks);
+  // Dataset subset and ablation switches for the sampler round-trip too.
+  EXPECT_EQ(cfg.quality, "all");
+  EXPECT_TRUE(cfg.balance_tasks);
+  auto ablated = YamlToJson(
+      "env: lbf\nout_dir: /tmp/x\nquality: high\nbalance_tasks: false\n"
+      "mask_padding: false\nmax_rollouts: 6\n");
+  ASSERT_TRUE(ablated.ok());
+  ASSERT_OK_AND_ASSIGN(TrainJobConfig abl, TrainJobConfigFromJson(*ablated));
+  ASSERT_OK_AND_ASSIGN(TrainJobConfig abl2,
+                       TrainJobConfigFromJson(TrainJobConfigToJson(abl)));
+  EXPECT_EQ(abl2.quality, "high");
+  EXPECT_FALSE(abl2.balance_tasks);
+  EXPECT_FALSE(abl2.mask_padding);
+  EXPECT_EQ(abl2.max_rollouts, 6);
+  auto bad_quality = YamlToJson("env: lbf\nout_dir: /tmp/x\nquality: superb\n");
+  EXPECT_THAT(
+      TrainJobConfigFromJson(*bad_quality).status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("superb")));
 }
 
 }  // namespace
