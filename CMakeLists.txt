@@ -50,7 +50,9 @@ if(MTMARL_WITH_TORCH)
   # One precompiled header shared by every LibTorch target (REUSE_FROM).
   add_library(mtmarl_torch_pch OBJECT envs/common/torch_pch.cc)
   target_link_libraries(mtmarl_torch_pch PUBLIC ${TORCH_LIBRARIES})
-  target_compile_options(mtmarl_torch_pch PUBLIC ${TORCH_CXX_FLAGS_LIST})
+  # -pthread everywhere: gRPC targets add it (it defines _REENTRANT), and a PCH
+  # built without it would be rejected for them.
+  target_compile_options(mtmarl_torch_pch PUBLIC ${TORCH_CXX_FLAGS_LIST} -pthread)
   target_precompile_headers(mtmarl_torch_pch PRIVATE <torch/torch.h>)
 endif()
 
@@ -110,7 +112,7 @@ function(_mtmarl_maybe_torch TARGET SCOPE USE_TORCH)
       message(FATAL_ERROR "${TARGET} needs LibTorch but MTMARL_WITH_TORCH is OFF")
     endif()
     target_link_libraries(${TARGET} ${SCOPE} ${TORCH_LIBRARIES})
-    target_compile_options(${TARGET} PRIVATE ${TORCH_CXX_FLAGS_LIST})
+    target_compile_options(${TARGET} PRIVATE ${TORCH_CXX_FLAGS_LIST} -pthread)
     target_precompile_headers(${TARGET} REUSE_FROM mtmarl_torch_pch)
   endif()
 endfunction()
