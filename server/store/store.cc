@@ -2035,17 +2035,23 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
   return out;
 }
 
+namespace {
+
+// NOT_FOUND naming the job unless `job_id` exists.
+absl::Status RequireJob(Db* db, const std::string& job_id) {
+  ASSIGN_OR_RETURN(Stmt e, db->Prepare("SELECT 1 FROM jobs WHERE id=?1"));
+  e.Bind(1, job_id);
+  ASSIGN_OR_RETURN(bool found, e.Step());
+  if (!found) return absl::NotFoundError(absl::StrCat("no job '", job_id, "'"));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
 absl::StatusOr<v1::GetJobLogsResponse> Store::GetJobLogs(
     const v1::GetJobLogsRequest& request) {
   ReadConn db = Reader();
-  {
-    ASSIGN_OR_RETURN(Stmt e, db->Prepare("SELECT 1 FROM jobs WHERE id=?1"));
-    e.Bind(1, request.job_id());
-    ASSIGN_OR_RETURN(bool r, e.Step());
-    if (!r)
-      return absl::NotFoundError(
-          absl::StrCat("no job '", request.job_id(), "'"));
-  }
+  RETURN_IF_ERROR(RequireJob(db.get(), request.job_id()));
   ASSIGN_OR_RETURN(
       Stmt s,
       db->Prepare("SELECT attempt, seq, time_ms, line FROM job_logs WHERE "
@@ -2073,14 +2079,7 @@ absl::StatusOr<v1::GetJobLogsResponse> Store::GetJobLogs(
 absl::StatusOr<v1::GetJobMetricsResponse> Store::GetJobMetrics(
     const v1::GetJobMetricsRequest& request) {
   ReadConn db = Reader();
-  {
-    ASSIGN_OR_RETURN(Stmt e, db->Prepare("SELECT 1 FROM jobs WHERE id=?1"));
-    e.Bind(1, request.job_id());
-    ASSIGN_OR_RETURN(bool r, e.Step());
-    if (!r)
-      return absl::NotFoundError(
-          absl::StrCat("no job '", request.job_id(), "'"));
-  }
+  RETURN_IF_ERROR(RequireJob(db.get(), request.job_id()));
   json keys = json::array();
   for (const auto& k : request.keys()) keys.push_back(k);
   ASSIGN_OR_RETURN(
