@@ -220,6 +220,9 @@ class SweepParser {
                const std::string& what);
   void ParseSection(const YAML::Node& node, const std::string& section);
   void ParseTopLevel(const YAML::Node& root);
+  void ParseValueOrAxis(const YAML::Node& node, const std::string& key,
+                        const std::string& what, const KeySpec& spec,
+                        const std::string& empty_message);
   void ParseTasks(const YAML::Node& root);
   std::string ResolveTask(const YAML::Node& node, const std::string& what);
   void ParseGrid(const YAML::Node& node);
@@ -887,6 +890,36 @@ void CheckDuplicateKeys(const YAML::Node& node,
   }
 }
 
+// A top-level value that is either one value (base parameter `key`) or a
+// list (a one-name axis `key`), e.g. `algorithms` and `seeds`.
+void SweepParser::ParseValueOrAxis(const YAML::Node& node,
+                                   const std::string& key,
+                                   const std::string& what, const KeySpec& spec,
+                                   const std::string& empty_message) {
+  if (!node.IsSequence()) {
+    base_[key] = Convert(node, spec, what);
+    return;
+  }
+  AxisGroup g;
+  g.names = {key};
+  g.loc = LocOf(node);
+  std::vector<json> values;
+  for (const auto& item : node) {
+    json v = Convert(item, spec, what);
+    values.push_back(v);
+    Point p;
+    p.assigns.push_back({{key}, v, LocOf(item)});
+    p.labels[key] = v;
+    g.points.push_back(std::move(p));
+  }
+  if (values.empty()) {
+    Error(node, empty_message);
+    return;
+  }
+  CheckDuplicates(values, node, what);
+  AddAxis(std::move(g));
+}
+
 void SweepParser::ParseTopLevel(const YAML::Node& root) {
   CheckDuplicateKeys(root, &problems_);
   if (const YAML::Node scales = root["scales"]) {
@@ -949,55 +982,19 @@ void SweepParser::ParseTopLevel(const YAML::Node& root) {
   KeySpec algo_spec{"algorithm", VType::kString, nullptr, 0, kAlgos};
   if (!algos) {
     Error(Loc{1, 1}, "'algorithms' is required (a list of: oryx, cql, bc)");
-  } else if (algos.IsSequence()) {
-    AxisGroup g;
-    g.names = {"algorithm"};
-    g.loc = LocOf(algos);
-    std::vector<json> values;
-    for (const auto& a : algos) {
-      json v = Convert(a, algo_spec, "algorithms");
-      values.push_back(v);
-      Point p;
-      p.assigns.push_back({{"algorithm"}, v, LocOf(a)});
-      p.labels["algorithm"] = v;
-      g.points.push_back(std::move(p));
-    }
-    if (values.empty()) {
-      Error(algos,
-            "empty axis 'algorithms': give at least one of oryx, cql, bc");
-    } else {
-      CheckDuplicates(values, algos, "algorithms");
-      AddAxis(std::move(g));
-    }
   } else {
-    base_["algorithm"] = Convert(algos, algo_spec, "algorithms");
+    ParseValueOrAxis(
+        algos, "algorithm", "algorithms", algo_spec,
+        "empty axis 'algorithms': give at least one of oryx, cql, bc");
   }
   // seeds
   const YAML::Node seeds = root["seeds"];
   KeySpec seed_spec{"seed", VType::kInt, nullptr, 0};
   if (!seeds) {
     base_["seed"] = 0;
-  } else if (seeds.IsSequence()) {
-    AxisGroup g;
-    g.names = {"seed"};
-    g.loc = LocOf(seeds);
-    std::vector<json> values;
-    for (const auto& s : seeds) {
-      json v = Convert(s, seed_spec, "seeds");
-      values.push_back(v);
-      Point p;
-      p.assigns.push_back({{"seed"}, v, LocOf(s)});
-      p.labels["seed"] = v;
-      g.points.push_back(std::move(p));
-    }
-    if (values.empty()) {
-      Error(seeds, "empty axis 'seeds': give at least one seed");
-    } else {
-      CheckDuplicates(values, seeds, "seeds");
-      AddAxis(std::move(g));
-    }
   } else {
-    base_["seed"] = Convert(seeds, seed_spec, "seeds");
+    ParseValueOrAxis(seeds, "seed", "seeds", seed_spec,
+                     "empty axis 'seeds': give at least one seed");
   }
 
   ParseTasks(root);
