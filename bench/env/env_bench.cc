@@ -1,6 +1,7 @@
 // env_bench: environment throughput for every registered train task.
 //
 //   env_bench [--seconds 0.5] [--filter lbf] [--batch 64] [--threads K] [--all]
+//             [--only raw|vec1|vec1p|vecK]
 //
 // Per task, three measurements, each with random legal actions (drawn from
 // the mask written every step), observations and masks written every step
@@ -350,6 +351,7 @@ int Main(int argc, char** argv) {
       static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   bool all = false;
   bool digest = false;
+  std::string only;
   app.add_option("--seconds", seconds, "Seconds per measurement");
   app.add_flag("--digest", digest,
                "Print trajectory digests instead of timing (see the header)");
@@ -357,6 +359,10 @@ int Main(int argc, char** argv) {
   app.add_option("--batch", batch, "VecEnv instances per thread");
   app.add_option("--threads", threads, "Threads for the vecK measurement");
   app.add_flag("--all", all, "Test tasks too (default: train tasks only)");
+  app.add_option("--only", only,
+                 "Run one measurement (raw, vec1, vec1p or vecK; the others "
+                 "print 0), e.g. under perf")
+      ->check(CLI::IsMember({"raw", "vec1", "vec1p", "vecK"}));
   CLI11_PARSE(app, argc, argv);
   if (seconds <= 0 || batch < 1 || threads < 1) {
     std::cerr << "env_bench: error: --seconds, --batch and --threads must be "
@@ -392,10 +398,14 @@ int Main(int argc, char** argv) {
   for (const Task& t : AllTasks()) {
     if (!all && t.split != Split::kTrain) continue;
     if (!filter.empty() && !absl::StrContains(t.name, filter)) continue;
-    const Rate raw = BenchRaw(t, seconds);
-    const Rate v1 = BenchVec(t, batch, 1, false, seconds);
-    const Rate v1p = BenchVec(t, batch, 1, true, seconds);
-    const Rate vk = BenchVec(t, batch, threads, true, seconds);
+    auto wanted = [&](const char* m) { return only.empty() || only == m; };
+    const Rate raw = wanted("raw") ? BenchRaw(t, seconds) : Rate();
+    const Rate v1 =
+        wanted("vec1") ? BenchVec(t, batch, 1, false, seconds) : Rate();
+    const Rate v1p =
+        wanted("vec1p") ? BenchVec(t, batch, 1, true, seconds) : Rate();
+    const Rate vk =
+        wanted("vecK") ? BenchVec(t, batch, threads, true, seconds) : Rate();
     std::printf(
         "%-26s %3d | %9s %9s | %9s %9s | %9s | %9s %9s %10s\n", t.name.c_str(),
         t.spec.num_agents, Si(raw.env_steps_per_s).c_str(),
