@@ -12,7 +12,10 @@
 //   vec1p   the same with VecEnvConfig::buffers_persist (only the real
 //           agents' native data is rewritten; the sampler/evaluator loop)
 //   vecK    VecEnv, B*K instances, K threads, buffers_persist (reported per
-//           core = per thread)
+//           core = per thread). The caller draws every instance's actions
+//           alone while the workers wait (a central policy), and reads masks
+//           the other cores wrote; 'vecK step' leaves that serial part out
+//           and is VecEnv::Step's own rate per core.
 // Output: a header (CPU, cores, compiler, build), then one fixed-width row per
 // task: env-steps/s and agent-steps/s (per core) for each measurement.
 //
@@ -135,6 +138,10 @@ struct Rate {
   double env_steps_per_s = 0;
   double agent_steps_per_s = 0;
   double wall_agent_steps_per_s = 0;  // total over threads, wall clock
+  // Agent-steps per CPU-second of VecEnv::Step alone: the process CPU less
+  // the caller's time drawing actions (while it draws, the other threads
+  // wait in Step, and that stays counted).
+  double step_agent_steps_per_s = 0;
 };
 
 // One env of `task` with its caller-owned buffers, stepped with random legal
@@ -201,15 +208,19 @@ struct VecRig {
   VecRig& operator=(const VecRig&) = delete;
 
   int batch() const { return static_cast<int>(team.size()); }
-  // One batch step. Actions are drawn on the calling thread (as a sampler
+  // Draws the actions of one batch step on the calling thread (as a sampler
   // would), for the task's real agents only (absent rows' actions are
   // ignored).
-  void Step() {
+  void DrawActions() {
     for (int b = 0; b < batch(); ++b) {
       const size_t row = static_cast<size_t>(b) * n;
       RandomLegal(masks.data() + row * a, task.spec.num_agents, a, rng,
                   actions.data() + row);
     }
+  }
+  // One batch step.
+  void Step() {
+    DrawActions();
     vec->Step(actions, out);
   }
 
@@ -242,21 +253,29 @@ Rate BenchVec(const Task& task, int batch, int threads, bool persist,
   const int b_total = batch * threads;
   VecRig rig(task, b_total, threads, persist);
   int64_t steps = 0;
+  using Clock = std::chrono::steady_clock;
   const double start = ProcessCpu();
-  const auto wall_start = std::chrono::steady_clock::now();
+  const auto wall_start = Clock::now();
+  Clock::duration drawing{0};  // the caller's, running (so wall = CPU)
   double elapsed = 0;
   while (elapsed < seconds * threads) {
-    for (int k = 0; k < 20; ++k) rig.Step();
+    for (int k = 0; k < 20; ++k) {
+      const auto t0 = Clock::now();
+      rig.DrawActions();
+      drawing += Clock::now() - t0;
+      rig.vec->Step(rig.actions, rig.out);
+    }
     steps += 20;
     elapsed = ProcessCpu() - start;
   }
-  const double wall = std::chrono::duration<double>(
-                          std::chrono::steady_clock::now() - wall_start)
-                          .count();
-  const double env_steps =
-      static_cast<double>(steps) * b_total / elapsed;  // per CPU-second
-  return {env_steps, env_steps * task.spec.num_agents,
-          static_cast<double>(steps) * b_total * task.spec.num_agents / wall};
+  const double wall =
+      std::chrono::duration<double>(Clock::now() - wall_start).count();
+  const double agent_steps =
+      static_cast<double>(steps) * b_total * task.spec.num_agents;
+  const double step_cpu =
+      elapsed - std::chrono::duration<double>(drawing).count();
+  return {agent_steps / task.spec.num_agents / elapsed,  // per CPU-second
+          agent_steps / elapsed, agent_steps / wall, agent_steps / step_cpu};
 }
 
 // FNV-1a over bytes.
@@ -390,11 +409,13 @@ int Main(int argc, char** argv) {
       "Rates per core = per CPU-second (thread CPU time for raw, process CPU "
       "time for vec).\n"
       "env = env-steps/s, agt = agent-steps/s; 'vecK wall' = total "
-      "agent-steps/s, wall clock.\n\n");
-  std::printf("%-26s %3s | %9s %9s | %9s %9s | %9s | %9s %9s %10s\n", "task",
-              "N", "raw env", "raw agt", "vec1 env", "vec1 agt", "vec1p agt",
-              "vecK env", "vecK agt", "vecK wall");
-  std::printf("%s\n", std::string(26 + 4 + 3 * 22 + 12 + 11, '-').c_str());
+      "agent-steps/s, wall clock;\n"
+      "'vecK step' = agent-steps per CPU-second of VecEnv::Step, without the "
+      "caller's serial action drawing.\n\n");
+  std::printf("%-26s %3s | %9s %9s | %9s %9s | %9s | %9s %9s %10s %10s\n",
+              "task", "N", "raw env", "raw agt", "vec1 env", "vec1 agt",
+              "vec1p agt", "vecK env", "vecK agt", "vecK wall", "vecK step");
+  std::printf("%s\n", std::string(26 + 4 + 3 * 22 + 12 + 22, '-').c_str());
   for (const Task& t : AllTasks()) {
     if (!all && t.split != Split::kTrain) continue;
     if (!filter.empty() && !absl::StrContains(t.name, filter)) continue;
@@ -407,12 +428,13 @@ int Main(int argc, char** argv) {
     const Rate vk =
         wanted("vecK") ? BenchVec(t, batch, threads, true, seconds) : Rate();
     std::printf(
-        "%-26s %3d | %9s %9s | %9s %9s | %9s | %9s %9s %10s\n", t.name.c_str(),
-        t.spec.num_agents, Si(raw.env_steps_per_s).c_str(),
+        "%-26s %3d | %9s %9s | %9s %9s | %9s | %9s %9s %10s %10s\n",
+        t.name.c_str(), t.spec.num_agents, Si(raw.env_steps_per_s).c_str(),
         Si(raw.agent_steps_per_s).c_str(), Si(v1.env_steps_per_s).c_str(),
         Si(v1.agent_steps_per_s).c_str(), Si(v1p.agent_steps_per_s).c_str(),
         Si(vk.env_steps_per_s).c_str(), Si(vk.agent_steps_per_s).c_str(),
-        Si(vk.wall_agent_steps_per_s).c_str());
+        Si(vk.wall_agent_steps_per_s).c_str(),
+        Si(vk.step_agent_steps_per_s).c_str());
     std::fflush(stdout);
   }
   return 0;

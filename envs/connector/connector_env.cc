@@ -165,11 +165,11 @@ void ConnectorEnv::Configure(const ConnectorConfig& config) {
   block_f_.assign(cells, 1.f);
   target_f_.assign(cells, 1.f);
   claim_.assign(cells, -1);
-  row_of_.resize(cells);
-  col_of_.resize(cells);
+  // ceil(2^32 / pw): floor(i * inv_pw_ / 2^32) == i / pw for i * pw < 2^32.
+  MT_CHECK(cells < (size_t{1} << 16)) << "connector grid too large";
+  inv_pw_ = ((uint64_t{1} << 32) + pw_ - 1) / pw_;
   for (size_t i = 0; i < cells; ++i) {
-    row_of_[i] = static_cast<int16_t>(static_cast<int>(i) / pw_ - pad_);
-    col_of_[i] = static_cast<int16_t>(static_cast<int>(i) % pw_ - pad_);
+    MT_CHECK(PaddedRow(static_cast<int>(i)) == static_cast<int>(i) / pw_);
   }
   walk_parent_.assign(cells, -1);
   scratch_.clear();
@@ -255,23 +255,30 @@ bool ConnectorEnv::GenerateOnce() {
   int16_t* const claim = claim_.data();
   const int n_agents = n_, g = g_;
   // A neighbour `n` of agent k's head is available if it is empty and touches
-  // at most one cell of k's own wire (4-neighbourhood).
-  auto available = [grid, &offsets](int k, int n) {
-    if (grid[n] != kConnectorEmpty) return false;
-    const uint8_t path = ConnectorPathValue(k), head = ConnectorHeadValue(k);
-    int own = 0;
-    for (int a = 1; a < kConnectorNumActions; ++a) {
-      const uint8_t v = grid[n + offsets[a]];
-      own += (v == path || v == head);
-    }
-    return own <= 1;
-  };
+  // at most one cell of k's own wire (4-neighbourhood). `collect` finds the
+  // available neighbours of `head` in action order (UP, RIGHT, DOWN, LEFT)
+  // without a data-dependent branch (a cell's emptiness is a coin flip late
+  // in the walk): bit a-1 of `avail` per action, then the options are its
+  // set bits in order, as the scan with a push per hit listed them.
   int options[4];
   auto collect = [&](int k, int head) {
-    int count = 0;
+    const uint8_t path = ConnectorPathValue(k),
+                  own_head = ConnectorHeadValue(k);
+    unsigned avail = 0;
     for (int a = 1; a < kConnectorNumActions; ++a) {
       const int n = head + offsets[a];
-      if (available(k, n)) options[count++] = n;
+      int own = 0;
+      for (int b = 1; b < kConnectorNumActions; ++b) {
+        const uint8_t v = grid[n + offsets[b]];
+        own += (v == path) | (v == own_head);
+      }
+      avail |= static_cast<unsigned>((grid[n] == kConnectorEmpty) & (own <= 1))
+               << (a - 1);
+    }
+    int count = 0;
+    for (int a = 1; a < kConnectorNumActions; ++a) {
+      options[count] = head + offsets[a];
+      count += (avail >> (a - 1)) & 1;
     }
     return count;
   };
@@ -496,21 +503,25 @@ void ConnectorEnv::WritePaddedObservations(float* out, size_t row_stride,
   const float* target_plane = target_f_.data();
   const int* pos = pos_.data();
   const int* target = target_.data();
-  const int16_t* row_of = row_of_.data();
-  const int16_t* col_of = col_of_.data();
-  const int n = n_, pw = pw_, fov = fov_, win = win_;
+  const int n = n_, pw = pw_, pad = pad_, fov = fov_, win = win_;
+  const uint64_t inv_pw = inv_pw_;
+  // Grid (row, col) of a padded index.
+  auto row_col = [inv_pw, pw, pad](int index, int* r, int* c) {
+    const int pr =
+        static_cast<int>((static_cast<uint64_t>(index) * inv_pw) >> 32);
+    *r = pr - pad;
+    *c = index - pr * pw - pad;
+  };
   for (int k = 0; k < n; ++k) {
     float* row = out + k * row_stride + block_offsets[0];
     const int head = pos[k];
-    const int hr = row_of[head], hc = col_of[head];
+    int hr, hc;
+    row_col(head, &hr, &hc);
     row[0] = static_cast<float>(hr) * inv_area;
     row[1] = static_cast<float>(hc) * inv_area;
     const bool is_connected = head == target[k];
     int tr = 0, tc = 0;
-    if (!is_connected) {
-      tr = row_of[target[k]];
-      tc = col_of[target[k]];
-    }
+    if (!is_connected) row_col(target[k], &tr, &tc);
     row[2] = static_cast<float>(tr) * inv_area;
     row[3] = static_cast<float>(tc) * inv_area;
     float* blockers = row + 4;

@@ -209,8 +209,13 @@ class ConnectorEnv : public Env, public PaddedObservationWriter {
   std::vector<int> proposal_;  // [N] step scratch: target cell or -1
   // Padded; -1 = unclaimed (step/generator scratch).
   std::vector<int16_t> claim_;
-  // Padded index -> grid row / col (avoids divisions in the observation).
-  std::vector<int16_t> row_of_, col_of_;
+  // Padded index / pw_ as (index * inv_pw_) >> 32: exact for index < 2^16
+  // and pw_ < 2^16 (Configure checks). Per-cell row/col tables cost 4 bytes a
+  // cell (4.6 KB at 30x30) that a batch of envs kept missing in cache.
+  uint64_t inv_pw_ = 0;
+  int PaddedRow(int index) const {
+    return static_cast<int>((static_cast<uint64_t>(index) * inv_pw_) >> 32);
+  }
   std::vector<int> walk_parent_;  // padded; previous cell of the generator walk
   std::vector<int> scratch_;      // generator scratch (cells, walkers)
   bool has_solution_ = false;

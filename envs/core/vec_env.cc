@@ -242,24 +242,28 @@ struct VecEnv::Impl {
     }
   }
 
-  // Thread w's share of step `gen`: its own slice, then the others'.
+  // Thread w's share of step `gen`: its own slice, then the others'. What it
+  // stepped is added to `stepped` once, at the end: per chunk, the shared
+  // counter's cache line bounced between the cores several times a step.
   void Work(int w, uint32_t gen) {
     const int k = num_slices;
+    const int32_t* actions = step_actions;
+    const VecStepBuffers& out = *step_out;
+    int mine = 0;
     for (int d = 0; d < k; ++d) {
       const int v = (w + d) % k;
       for (int b; (b = Claim(v, gen)) >= 0;) {
-        const int32_t* actions = step_actions;
-        const VecStepBuffers& out = *step_out;
         const int end = std::min(b + chunk, slice_begin[v + 1]);
         for (int i = b; i < end; ++i) StepOne(i, actions, out);
-        const int total = static_cast<int>(instances.size());
-        if (stepped.fetch_add(end - b, std::memory_order_seq_cst) + (end - b) ==
-                total &&
-            w != 0 && caller_waiting.load(std::memory_order_seq_cst)) {
-          { std::lock_guard<std::mutex> lock(mu); }
-          done_cv.notify_one();
-        }
+        mine += end - b;
       }
+    }
+    if (mine == 0) return;
+    const int total = static_cast<int>(instances.size());
+    if (stepped.fetch_add(mine, std::memory_order_seq_cst) + mine == total &&
+        w != 0 && caller_waiting.load(std::memory_order_seq_cst)) {
+      { std::lock_guard<std::mutex> lock(mu); }
+      done_cv.notify_one();
     }
   }
 
