@@ -37,12 +37,15 @@ def minmed(values, fmt="{:.3g}"):
 
 # Environments: raw agent-steps/s per core (max over repeats is the least
 # disturbed; we report min / median as elsewhere).
-env, env_agents = {}, {}
+# The VecEnv row is the sampler's/evaluator's loop: one thread,
+# buffers_persist (env_bench's vec1p column).
+env, env_vec, env_agents = {}, {}, {}
 for f in sorted(glob.glob(os.path.join(out, "env_*.txt"))):
     for line in open(f):
         parts = line.split()
         if len(parts) > 10 and parts[2] == "|" and "/" in parts[0]:
             env.setdefault(parts[0], []).append(si(parts[4]))
+            env_vec.setdefault(parts[0], []).append(si(parts[9]))
             env_agents[parts[0]] = int(parts[1])
 # The targets are for train tasks (and smax/10m_vs_11m); other tasks are in
 # the growth fit below.
@@ -58,6 +61,10 @@ for task, vals in env.items():
     med = statistics.median(vals)
     add(f"env {task} agent-steps/s/core", minmed(vals), "", "", f">= {target:.3g}",
         "yes" if med >= target else "no")
+    vec = env_vec.get(task, [])
+    if vec:
+        add(f"env {task} VecEnv (persist) agent-steps/s/core", minmed(vec), "", "",
+            f">= {target:.3g}", "yes" if statistics.median(vec) >= target else "no")
 
 # Training: ours vs the PyTorch peer at equal embed, batch, threads.
 train, roof, gemm = {}, {}, {}

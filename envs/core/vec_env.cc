@@ -44,15 +44,29 @@ inline void CpuRelax() {
 #endif
 }
 
-// Spins until `done()` or `budget` has passed; returns done(). Yields the
-// core between rounds of pauses, so on an oversubscribed machine (more
-// runnable threads than cores) a spinning thread hands its core to the
-// thread it waits for instead of burning the time slice.
+// Spins until `done()` or `budget` has passed; returns done(). The first
+// kPureSpin only pauses: a hand-off on a quiet machine takes well under that,
+// and a sched_yield there (about a microsecond in a VM) was most of the
+// worker's wake-up latency. After that it yields the core between rounds of
+// pauses, so on an oversubscribed machine (more runnable threads than cores)
+// a spinning thread hands its core to the thread it waits for instead of
+// burning the time slice.
+constexpr std::chrono::microseconds kPureSpin{4};
+
 template <typename Pred>
 bool SpinUntil(Pred done, std::chrono::nanoseconds budget) {
   if (done()) return true;
   if (budget.count() <= 0) return false;
-  const auto deadline = std::chrono::steady_clock::now() + budget;
+  const auto start = std::chrono::steady_clock::now();
+  const auto deadline = start + budget;
+  const auto pure_end =
+      start + std::min<std::chrono::nanoseconds>(budget, kPureSpin);
+  do {
+    for (int k = 0; k < 16; ++k) {
+      if (done()) return true;
+      CpuRelax();
+    }
+  } while (std::chrono::steady_clock::now() < pure_end);
   for (;;) {
     for (int k = 0; k < 64; ++k) {
       if (done()) return true;
