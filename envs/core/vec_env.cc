@@ -80,12 +80,14 @@ bool SpinUntil(Pred done, std::chrono::nanoseconds budget) {
 
 }  // namespace
 
-// One slice's claim cursor, tagged with the step's generation (high 32
-// bits) so a thread still scanning a finished step cannot claim into the
-// next one; on its own cache line.
+// One slice's chunks still to step in this step, [front, back) in chunk
+// units: bits 16-31 front, bits 0-15 back, tagged with the step's generation
+// (high 32 bits) so a thread still scanning a finished step cannot claim into
+// the next one; on its own cache line.
 struct alignas(64) Cursor {
   std::atomic<uint64_t> state{0};
 };
+constexpr int kMaxChunksPerSlice = 0xffff;
 
 struct VecEnv::Impl {
   FamilyLayout layout;
@@ -95,12 +97,17 @@ struct VecEnv::Impl {
   // Thread pool. Slice w of K is instances [slice_begin[w], slice_begin[w+1])
   // (balanced by agents), its home thread's. A step: the caller resets every
   // slice's cursor (tagged with the new generation), bumps `generation` and
-  // steps its own slice; each thread claims chunks of its own slice first,
-  // then steals chunks left in the other slices, and adds what it stepped to
-  // `stepped`. The step ends when stepped == B. Stealing means a worker that
-  // is not scheduled (a busy machine) delays the step by at most the chunk it
-  // holds, and on a quiet machine each thread keeps stepping the same
-  // instances. Waiters spin up to spin_budget, then block on the condition
+  // steps its own slice; each thread claims chunks of its own slice from the
+  // front, then steals chunks left in the other slices from their back, and
+  // adds what it stepped to `stepped`. The step ends when stepped == B.
+  // Stealing means a worker that is not scheduled (a busy machine) delays the
+  // step by at most the chunk it holds. Stealing from the back means that
+  // when one core is steadily slower (a VM's vCPUs often are), the faster
+  // thread takes the same last chunks of the slower one's slice step after
+  // step, so those instances settle on its core; stolen from the front, they
+  // were different instances every step, and each one's state and rows
+  // crossed the cores twice a step, which made the slower thread slower
+  // still. Waiters spin up to spin_budget, then block on the condition
   // variables; `sleepers` / `caller_waiting` tell the other side whether it
   // must notify (seq_cst on both sides, so a wake-up is never lost).
   std::vector<std::thread> workers;
@@ -238,20 +245,25 @@ struct VecEnv::Impl {
     }
   }
 
-  // Claims the next chunk of slice v for generation `gen`: its first
-  // instance, or -1 when the slice is used up (or the step is another one).
-  int Claim(int v, uint32_t gen) {
+  int NumChunks(int v) const {
+    return (slice_begin[v + 1] - slice_begin[v] + chunk - 1) / chunk;
+  }
+
+  // Claims a chunk of slice v for generation `gen`, its front one (the
+  // owner) or its back one (a thief): the chunk's first instance, or -1 when
+  // the slice is used up (or the step is another one).
+  int Claim(int v, uint32_t gen, bool from_back) {
     Cursor& c = cursors[v];
-    const int end = slice_begin[v + 1];
     uint64_t cur = c.state.load(std::memory_order_acquire);
     for (;;) {
       if (static_cast<uint32_t>(cur >> 32) != gen) return -1;
-      const int next = static_cast<int>(cur & 0xffffffffu);
-      if (next >= end) return -1;
-      if (c.state.compare_exchange_weak(cur, cur + chunk,
-                                        std::memory_order_acq_rel,
+      const int front = static_cast<int>((cur >> 16) & 0xffff);
+      const int back = static_cast<int>(cur & 0xffff);
+      if (front >= back) return -1;
+      const uint64_t next = from_back ? cur - 1 : cur + (uint64_t{1} << 16);
+      if (c.state.compare_exchange_weak(cur, next, std::memory_order_acq_rel,
                                         std::memory_order_acquire)) {
-        return next;
+        return slice_begin[v] + (from_back ? back - 1 : front) * chunk;
       }
     }
   }
@@ -266,7 +278,7 @@ struct VecEnv::Impl {
     int mine = 0;
     for (int d = 0; d < k; ++d) {
       const int v = (w + d) % k;
-      for (int b; (b = Claim(v, gen)) >= 0;) {
+      for (int b; (b = Claim(v, gen, /*from_back=*/d > 0)) >= 0;) {
         const int end = std::min(b + chunk, slice_begin[v + 1]);
         for (int i = b; i < end; ++i) StepOne(i, actions, out);
         mine += end - b;
@@ -318,7 +330,7 @@ struct VecEnv::Impl {
     for (int v = 0; v < num_slices; ++v) {
       cursors[v].state.store(
           (static_cast<uint64_t>(static_cast<uint32_t>(gen)) << 32) |
-              static_cast<uint32_t>(slice_begin[v]),
+              static_cast<uint64_t>(NumChunks(v)),
           std::memory_order_release);
     }
     Publish();
@@ -387,6 +399,12 @@ absl::StatusOr<std::unique_ptr<VecEnv>> VecEnv::Create(
   impl.PlanSlices(k);
   impl.chunk =
       std::clamp(static_cast<int>(instance_tasks.size()) / (8 * k), 1, 16);
+  // A cursor counts chunks in 16 bits.
+  for (int v = 0; v < k; ++v) {
+    const int len = impl.slice_begin[v + 1] - impl.slice_begin[v];
+    impl.chunk = std::max(impl.chunk,
+                          (len + kMaxChunksPerSlice - 1) / kMaxChunksPerSlice);
+  }
   impl.cursors = std::make_unique<Cursor[]>(k);
   impl.spin_budget =
       std::chrono::microseconds(std::max(0, config.spin_microseconds));

@@ -1,6 +1,9 @@
 #include "envs/core/vec_env.h"
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <thread>
 #include <vector>
 
 #include "envs/common/status_matchers.h"
@@ -300,6 +303,88 @@ TEST_F(VecEnvTest, StepsWithoutHeapAllocation) {
     }
     EXPECT_EQ(counter.count(), 0) << threads << " threads";
   }
+}
+
+// Records which thread stepped each instance, and in which order; instance 0
+// (the first of the caller's slice) holds its step until another thread has
+// stepped an instance of the caller's slice, i.e. until one was stolen.
+struct StealLog {
+  static constexpr int kBatch = 32;  // slices [0, 16) caller, [16, 32) worker
+  std::atomic<int> seq{0};
+  std::atomic<bool> stolen{false};
+  std::thread::id caller;
+  std::thread::id stepped_by[kBatch];
+  int order[kBatch] = {};
+};
+
+class StealRecordingEnv : public ToyEnv {
+ public:
+  StealRecordingEnv(StealLog* log, int instance)
+      : ToyEnv(2, 3, 100), log_(log), instance_(instance) {}
+  void Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
+            StepResult* result) override {
+    log_->stepped_by[instance_] = std::this_thread::get_id();
+    log_->order[instance_] = log_->seq.fetch_add(1);
+    if (instance_ < StealLog::kBatch / 2 &&
+        std::this_thread::get_id() != log_->caller) {
+      log_->stolen.store(true);
+    }
+    if (instance_ == 0) {
+      const auto deadline =
+          std::chrono::steady_clock::now() + std::chrono::seconds(10);
+      while (!log_->stolen.load() &&
+             std::chrono::steady_clock::now() < deadline) {
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+      }
+    }
+    ToyEnv::Step(actions, rewards, result);
+  }
+
+ private:
+  StealLog* log_;
+  int instance_;
+};
+
+TEST(VecEnvStealTest, IdleThreadStealsFromTheBackOfASlowSlice) {
+  StealLog log;
+  log.caller = std::this_thread::get_id();
+  Task task = MakeToyTask("steal", 2, 3);
+  task.make_env = [&log](uint64_t seed,
+                         uint64_t instance) -> std::unique_ptr<Env> {
+    auto env =
+        std::make_unique<StealRecordingEnv>(&log, static_cast<int>(instance));
+    env->Seed(seed, instance);
+    env->Reset();
+    return env;
+  };
+  std::vector<const Task*> tasks = {&task};
+  FamilyLayout layout = *FamilyLayout::Create(tasks, false);
+  VecEnvConfig config;
+  config.num_threads = 2;
+  std::vector<const Task*> inst(StealLog::kBatch, &task);
+  auto vec = VecEnv::Create(layout, inst, config);
+  ASSERT_TRUE(vec.ok()) << vec.status();
+  Buffers buf(layout, StealLog::kBatch);
+  (*vec)->ResetAll(buf.View());
+  std::vector<int32_t> actions(StealLog::kBatch * layout.max_agents(), 1);
+  (*vec)->Step(actions, buf.View());
+
+  ASSERT_TRUE(log.stolen.load()) << "no instance of the held slice was stolen";
+  EXPECT_EQ(log.seq.load(), StealLog::kBatch);  // each instance stepped once
+  EXPECT_EQ(log.stepped_by[0], log.caller);
+  // The first instance stolen from the caller's slice is from its back half
+  // (a thief taking from the front would start right after instance 0's
+  // chunk), and the worker stepped its own slice.
+  int first_stolen = -1;
+  for (int b = 0; b < StealLog::kBatch / 2; ++b) {
+    if (log.stepped_by[b] == log.caller) continue;
+    if (first_stolen < 0 || log.order[b] < log.order[first_stolen])
+      first_stolen = b;
+  }
+  ASSERT_GE(first_stolen, 0);
+  EXPECT_GE(first_stolen, StealLog::kBatch / 4) << "stolen from the front";
+  for (int b = StealLog::kBatch / 2; b < StealLog::kBatch; ++b)
+    EXPECT_NE(log.stepped_by[b], log.caller) << "instance " << b;
 }
 
 TEST_F(VecEnvTest, RejectsTasksOutsideTheLayout) {
