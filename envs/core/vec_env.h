@@ -18,7 +18,10 @@
 // Threads: with num_threads = K > 1, K-1 persistent worker threads plus the
 // caller each step one fixed contiguous slice of the instances (slices are
 // balanced by agent count, and stay the same from step to step so each
-// instance's state stays in one core's cache); Step() returns when all slices
+// instance's state stays in one core's cache); a thread done with its slice
+// steals chunks from the back of the others' (so a descheduled worker delays
+// a step by at most one chunk, and under a steady speed difference the same
+// last instances move to the faster core). Step() returns when all slices
 // are done. The hand-off is an atomic generation counter: a waiting thread
 // spins for up to `spin_microseconds`, then blocks on a condition variable,
 // so a step of a few microseconds costs no system calls while the caller
