@@ -371,10 +371,11 @@ TEST(VecEnvStealTest, IdleThreadStealsFromTheBackOfASlowSlice) {
 
   ASSERT_TRUE(log.stolen.load()) << "no instance of the held slice was stolen";
   EXPECT_EQ(log.seq.load(), StealLog::kBatch);  // each instance stepped once
-  EXPECT_EQ(log.stepped_by[0], log.caller);
   // The first instance stolen from the caller's slice is from its back half
   // (a thief taking from the front would start right after instance 0's
-  // chunk), and the worker stepped its own slice.
+  // chunk), and the worker stepped its own slice. (Instance 0 itself is
+  // usually the caller's, but a caller descheduled right after publishing
+  // the step may find every chunk of its slice stolen.)
   int first_stolen = -1;
   for (int b = 0; b < StealLog::kBatch / 2; ++b) {
     if (log.stepped_by[b] == log.caller) continue;
