@@ -150,7 +150,9 @@ void ConnectorEnv::Configure(const ConnectorConfig& config) {
   g_ = config.grid_size;
   n_ = config.num_agents;
   fov_ = config.fov;
-  pad_ = std::max(fov_, 1);
+  // At least 2: the generator reads the neighbours of a head's neighbours
+  // without first checking that the neighbour is inside (branch-free).
+  pad_ = std::max(fov_, 2);
   pw_ = g_ + 2 * pad_;
   win_ = 2 * fov_ + 1;
   time_limit_ = config.EffectiveTimeLimit();

@@ -435,6 +435,41 @@ TEST(ConnectorGenerator, InstancesAreWellFormedAndSolvable) {
   EXPECT_GT(mean_walk, 3.0);  // random walks wander
 }
 
+// The generator does not depend on the field of view (it only sets the
+// padding of the grid, which every generator read must stay inside): the same
+// seed gives the same instances for fov 1, 2 and 3, on a crowded grid whose
+// walks reach the border all the time.
+TEST(ConnectorGenerator, InstancesDoNotDependOnTheFieldOfView) {
+  std::vector<std::vector<std::vector<Cell>>> by_fov;
+  for (int fov : {1, 2, 3}) {
+    ConnectorConfig config;
+    config.grid_size = 5;
+    config.num_agents = 6;
+    config.fov = fov;
+    auto created = ConnectorEnv::Create(config);
+    ASSERT_THAT(created.status(), IsOk());
+    ConnectorEnv& env = **created;
+    env.Seed(11, 3);
+    std::vector<std::vector<Cell>> instances;
+    for (int e = 0; e < 300; ++e) {
+      env.Reset();
+      std::vector<Cell> cells;
+      for (int k = 0; k < config.num_agents; ++k) {
+        cells.push_back(env.start(k));
+        cells.push_back(env.target(k));
+        ASSERT_GE(env.target(k).row, 0);
+        ASSERT_LT(env.target(k).row, 5);
+        ASSERT_GE(env.target(k).col, 0);
+        ASSERT_LT(env.target(k).col, 5);
+      }
+      instances.push_back(cells);
+    }
+    by_fov.push_back(instances);
+  }
+  EXPECT_EQ(by_fov[0], by_fov[1]);
+  EXPECT_EQ(by_fov[1], by_fov[2]);
+}
+
 TEST(ConnectorGenerator, ReplayingTheWalkSolutionConnectsEveryAgent) {
   ConnectorConfig config;
   config.grid_size = 15;
