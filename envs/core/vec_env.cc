@@ -273,12 +273,16 @@ struct VecEnv::Impl {
   // counter's cache line bounced between the cores several times a step.
   void Work(int w, uint32_t gen) {
     const int k = num_slices;
-    const int32_t* actions = step_actions;
-    const VecStepBuffers& out = *step_out;
     int mine = 0;
     for (int d = 0; d < k; ++d) {
       const int v = (w + d) % k;
       for (int b; (b = Claim(v, gen, /*from_back=*/d > 0)) >= 0;) {
+        // Read only after a successful claim: its acquire orders these after
+        // the caller's stores for this step, and the caller cannot start the
+        // next step (and overwrite them) before this chunk is counted. A
+        // thread that claims nothing in a step must not read them at all.
+        const int32_t* actions = step_actions;
+        const VecStepBuffers& out = *step_out;
         const int end = std::min(b + chunk, slice_begin[v + 1]);
         for (int i = b; i < end; ++i) StepOne(i, actions, out);
         mine += end - b;
