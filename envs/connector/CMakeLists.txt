@@ -9,10 +9,6 @@ mtmarl_cc_library(NAME mtmarl_envs_connector
   DEPS ${_connector_deps})
 
 mtmarl_cc_test(NAME connector_env_test SRCS connector_env_test.cc DEPS mtmarl_envs_connector)
-if(TARGET connector_env_test)
-  # The test replaces global operator new/delete (malloc/free) to count allocations.
-  target_compile_options(connector_env_test PRIVATE -Wno-mismatched-new-delete)
-endif()
 mtmarl_cc_test(NAME connector_expert_test SRCS connector_expert_test.cc DEPS mtmarl_envs_connector)
 mtmarl_cc_test(NAME connector_tasks_test SRCS connector_tasks_test.cc DEPS mtmarl_envs_connector)
 

@@ -1,29 +1,15 @@
 // Rule, golden (spec envs.md §6.3), JSON and determinism tests of ConnectorEnv.
 #include "envs/connector/connector_env.h"
 
-#include <atomic>
-#include <cstdlib>
-#include <new>
 #include <set>
 #include <string>
 #include <vector>
 
 #include "envs/common/status_matchers.h"
 #include "envs/connector/connector_test_util.h"
+#include "envs/core/alloc_counter_for_test.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-
-// Counts heap allocations while g_count_allocations is set (no-allocation
-// test).
-static std::atomic<bool> g_count_allocations{false};
-static std::atomic<long> g_allocations{0};
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace mtmarl::envs {
 namespace {
@@ -749,8 +735,7 @@ TEST(ConnectorPerf, StepAndObservationsAllocateNothing) {
   std::vector<float> rewards(n), obs(n * env->spec().obs_dim);
   Rng rng(1, 2);
   int episodes = 0;
-  g_allocations = 0;
-  g_count_allocations = true;
+  alloc_test::AllocationCounter counter;
   for (int t = 0; t < 5000; ++t) {
     env->WriteActionMasks(absl::MakeSpan(masks));
     env->WriteObservations(absl::MakeSpan(obs));
@@ -763,8 +748,7 @@ TEST(ConnectorPerf, StepAndObservationsAllocateNothing) {
       ++episodes;
     }
   }
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(counter.count(), 0);
   EXPECT_GT(episodes, 10);
 }
 

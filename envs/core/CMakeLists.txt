@@ -9,7 +9,3 @@ mtmarl_cc_library(NAME mtmarl_envs_core
 mtmarl_cc_test(NAME envs_core_test
   SRCS family_layout_test.cc vec_env_test.cc json_util_test.cc
   DEPS mtmarl_envs_core)
-if(TARGET envs_core_test)
-  # vec_env_test.cc replaces global operator new/delete (malloc/free) to count allocations.
-  target_compile_options(envs_core_test PRIVATE -Wno-mismatched-new-delete)
-endif()

@@ -26,6 +26,10 @@ class AllocationCounter {
 };
 }  // namespace mtmarl::envs::alloc_test
 
+// GCC warns that free() gets pointers from a "mismatched" operator new; with
+// both replaced here, they are malloc's.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 void* operator new(std::size_t n) {
   if (mtmarl::envs::alloc_test::g_counting.load(std::memory_order_relaxed)) {
     mtmarl::envs::alloc_test::g_allocations.fetch_add(
@@ -39,5 +43,6 @@ void operator delete(void* p) noexcept { std::free(p); }
 void operator delete[](void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+#pragma GCC diagnostic pop
 
 #endif  // MTMARL_ENVS_CORE_ALLOC_COUNTER_FOR_TEST_H_

@@ -5,7 +5,3 @@ mtmarl_cc_library(NAME mtmarl_envs_lbf
   DEPS mtmarl_envs_core absl::str_format)
 
 mtmarl_cc_test(NAME lbf_test SRCS lbf_test.cc DEPS mtmarl_envs_lbf)
-if(TARGET lbf_test)
-  # lbf_test.cc replaces global operator new/delete (malloc/free) to count allocations.
-  target_compile_options(lbf_test PRIVATE -Wno-mismatched-new-delete)
-endif()

@@ -3,31 +3,17 @@
 // round trip and bad input, and "no heap allocation per step".
 #include "envs/smax/smax_env.h"
 
-#include <atomic>
 #include <cmath>
-#include <cstdlib>
 #include <fstream>
 #include <functional>
-#include <new>
 #include <sstream>
 #include <vector>
 
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
+#include "envs/core/alloc_counter_for_test.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-
-// Counts heap allocations while g_count_allocations is set (see
-// NoHeapAllocation).
-static std::atomic<bool> g_count_allocations{false};
-static std::atomic<long> g_allocations{0};
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace mtmarl::envs {
 namespace {
@@ -714,8 +700,7 @@ TEST(SmaxPerformance, NoHeapAllocationPerStep) {
       ws(env->world_state_dim());
   std::vector<uint8_t> mask(n * a);
   Rng rng(1, 2);
-  g_allocations = 0;
-  g_count_allocations = true;
+  alloc_test::AllocationCounter counter;
   for (int t = 0; t < 2000; ++t) {
     env->WriteActionMasks(absl::MakeSpan(mask));
     for (int i = 0; i < n; ++i) {
@@ -731,8 +716,7 @@ TEST(SmaxPerformance, NoHeapAllocationPerStep) {
     env->WriteWorldState(absl::MakeSpan(ws));
     if (r.terminated || r.truncated) env->Reset();
   }
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(counter.count(), 0);
 }
 
 }  // namespace

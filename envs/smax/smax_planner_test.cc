@@ -3,15 +3,13 @@
 // beats the plain heuristic expert on a fixed set of 5m_vs_6m episodes.
 #include "envs/smax/smax_planner.h"
 
-#include <atomic>
-#include <cstdlib>
 #include <memory>
-#include <new>
 #include <string>
 #include <vector>
 
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
+#include "envs/core/alloc_counter_for_test.h"
 #include "envs/core/policy.h"
 #include "envs/core/toy_env_for_test.h"
 #include "envs/smax/smax_env.h"
@@ -19,21 +17,6 @@
 #include "envs/smax/smax_tasks.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-
-// Counts heap allocations while g_count_allocations is set (see
-// NoHeapAllocationPerStepAfterTheFirst).
-static std::atomic<bool> g_count_allocations{false};
-static std::atomic<long> g_allocations{0};
-void* operator new(std::size_t size) {
-  if (g_count_allocations.load(std::memory_order_relaxed)) ++g_allocations;
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-#pragma GCC diagnostic pop
 
 namespace mtmarl::envs {
 namespace {
@@ -323,16 +306,14 @@ TEST(SmaxPlanner, NoHeapAllocationPerStepAfterTheFirst) {
   std::vector<float> rewards(10);
   Rng rng(3, 4);
   planner->Act(*env, rng, absl::MakeSpan(act));  // sizes the buffers
-  g_allocations = 0;
-  g_count_allocations = true;
+  alloc_test::AllocationCounter counter;
   for (int step = 0; step < 40; ++step) {
     planner->Act(*env, rng, absl::MakeSpan(act));
     StepResult r;
     env->Step(act, absl::MakeSpan(rewards), &r);
     if (r.terminated || r.truncated) env->Reset();
   }
-  g_count_allocations = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(counter.count(), 0);
 }
 
 // Any other Env: the planner cannot read it and answers stop.
