@@ -79,12 +79,18 @@ for f in sorted(glob.glob(os.path.join(out, "train_[0-9]*.txt"))):
         m = re.match(r"# gemm cpu \[\d+, (\d+)\].*: ([\d.]+) GFLOP/s", line)
         if m:
             gemm.setdefault(int(m.group(1)), []).append(float(m.group(2)))
-peer = {}
-for f in sorted(glob.glob(os.path.join(out, "peer_*.txt"))):
-    for line in open(f):
-        if line.startswith("{"):
-            j = json.loads(line)
-            peer.setdefault(j["embed"], []).append(j["ms_per_update_median"])
+def peer_ms_per_update(prefix):
+    """embed -> ms per update of the peer's JSON lines in PREFIX_*.txt."""
+    times = {}
+    for f in sorted(glob.glob(os.path.join(out, prefix + "_*.txt"))):
+        for line in open(f):
+            if line.startswith("{"):
+                j = json.loads(line)
+                times.setdefault(j["embed"], []).append(j["ms_per_update_median"])
+    return times
+
+
+peer = peer_ms_per_update("peer")
 for e in sorted(train):
     ours = statistics.median(train[e])
     theirs = statistics.median(peer[e]) if e in peer else None
@@ -94,12 +100,7 @@ for e in sorted(train):
         ("yes" if ours <= theirs else "no") if theirs else "")
 
 # The peer with our programs' heap settings (run_all.sh "peerheap").
-peer_heap = {}
-for f in sorted(glob.glob(os.path.join(out, "peerheap_*.txt"))):
-    for line in open(f):
-        if line.startswith("{"):
-            j = json.loads(line)
-            peer_heap.setdefault(j["embed"], []).append(j["ms_per_update_median"])
+peer_heap = peer_ms_per_update("peerheap")
 for e in sorted(train):
     if e in peer_heap:
         ours = statistics.median(train[e])
