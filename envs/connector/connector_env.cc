@@ -167,12 +167,11 @@ void ConnectorEnv::Configure(const ConnectorConfig& config) {
   block_f_.assign(cells, 1.f);
   target_f_.assign(cells, 1.f);
   claim_.assign(cells, -1);
-  // ceil(2^32 / pw): floor(i * inv_pw_ / 2^32) == i / pw for i * pw < 2^32.
+  // ceil(2^32 / pw): floor(i * inv_pw_ / 2^32) == i / pw exactly for
+  // i < 2^16 and pw < 2^16 (ObservationPositionsForEveryGridSizeAndFov
+  // checks every size the config allows).
   MT_CHECK(cells < (size_t{1} << 16)) << "connector grid too large";
   inv_pw_ = ((uint64_t{1} << 32) + pw_ - 1) / pw_;
-  for (size_t i = 0; i < cells; ++i) {
-    MT_CHECK(PaddedRow(static_cast<int>(i)) == static_cast<int>(i) / pw_);
-  }
   walk_parent_.assign(cells, -1);
   scratch_.clear();
   scratch_.reserve(static_cast<size_t>(g_) * g_);

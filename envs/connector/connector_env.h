@@ -213,9 +213,6 @@ class ConnectorEnv : public Env, public PaddedObservationWriter {
   // and pw_ < 2^16 (Configure checks). Per-cell row/col tables cost 4 bytes a
   // cell (4.6 KB at 30x30) that a batch of envs kept missing in cache.
   uint64_t inv_pw_ = 0;
-  int PaddedRow(int index) const {
-    return static_cast<int>((static_cast<uint64_t>(index) * inv_pw_) >> 32);
-  }
   std::vector<int> walk_parent_;  // padded; previous cell of the generator walk
   std::vector<int> scratch_;      // generator scratch (cells, walkers)
   bool has_solution_ = false;

@@ -368,6 +368,35 @@ TEST(ConnectorRules, ObservationFovIsConfigurable) {
   EXPECT_THAT(Observation(*env, 1), ElementsAreArray(expected));
 }
 
+// The observation's head and target coordinates (from padded indices by a
+// multiply-shift) match position() and target() (by division) for every
+// grid size and field of view the config allows, with heads and targets
+// spread over the grid by many resets.
+TEST(ConnectorRules, ObservationPositionsForEveryGridSizeAndFov) {
+  for (int g = 3; g <= 128; ++g) {
+    for (int fov = 1; fov <= 8; ++fov) {
+      ConnectorConfig config;
+      config.grid_size = g;
+      config.num_agents = 1;
+      config.fov = fov;
+      auto created = ConnectorEnv::Create(config);
+      ASSERT_THAT(created.status(), IsOk());
+      ConnectorEnv& env = **created;
+      env.Seed(static_cast<uint64_t>(g), static_cast<uint64_t>(fov));
+      const float inv_area = 1.f / static_cast<float>(g * g);
+      for (int e = 0; e < 4; ++e) {
+        env.Reset();
+        const std::vector<float> obs = Observation(env, 0);
+        const Cell head = env.position(0), target = env.target(0);
+        ASSERT_EQ(obs[0], static_cast<float>(head.row) * inv_area) << g;
+        ASSERT_EQ(obs[1], static_cast<float>(head.col) * inv_area) << g;
+        ASSERT_EQ(obs[2], static_cast<float>(target.row) * inv_area) << g;
+        ASSERT_EQ(obs[3], static_cast<float>(target.col) * inv_area) << g;
+      }
+    }
+  }
+}
+
 // ------------------------------------------------------------- generator ---
 
 TEST(ConnectorGenerator, InstancesAreWellFormedAndSolvable) {
