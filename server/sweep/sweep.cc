@@ -7,6 +7,8 @@
 #include <sstream>
 
 #include "absl/status/status.h"
+#include "absl/strings/escaping.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "envs/coverage/coverage.h"
 #include "server/sweep/digest.h"
@@ -35,6 +37,8 @@ namespace {
 using json = nlohmann::json;
 
 constexpr int kSchemaVersion = 1;
+// Sweep names appear in ids, paths and table columns; 128 is plenty.
+constexpr size_t kMaxSweepNameBytes = 128;
 
 struct Loc {
   int line = 0;
@@ -948,12 +952,16 @@ void SweepParser::ParseTopLevel(const YAML::Node& root) {
   if (!name || !name.IsScalar() || name.Scalar().empty()) {
     Error(name ? LocOf(name) : Loc{1, 1},
           "'name' is required (a short identifier)");
+  } else if (name.Scalar().size() > kMaxSweepNameBytes) {
+    Error(name, absl::StrCat("name is ", name.Scalar().size(),
+                             " characters; the limit is ", kMaxSweepNameBytes));
   } else {
     name_ = name.Scalar();
     for (char c : name_) {
       if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' ||
             c == '_' || c == '.')) {
-        Error(name, "name '" + name_ +
+        // Escaped: the name may hold control bytes the terminal would run.
+        Error(name, "name '" + absl::CHexEscape(name_) +
                         "': use letters, digits, '-', '_' and '.' only");
         break;
       }
@@ -1325,9 +1333,12 @@ absl::StatusOr<ExpandedSweep> SweepParser::Expand() {
 absl::StatusOr<ExpandedSweep> SweepParser::Run(
     const std::string& text, std::vector<SweepProblem>* out_problems) {
   absl::StatusOr<ExpandedSweep> result = absl::InvalidArgumentError("problems");
+  // Bounded before any node tree is built (an alias bomb is ~1 KB of text).
+  const auto limit = FindYamlLimitProblem(text, options_.yaml_limits);
   try {
-    root_ = YAML::Load(text);
-    if (!root_ || root_.IsNull()) {
+    if (limit) {
+      problems_.push_back({limit->line, limit->column, limit->message});
+    } else if (root_ = YAML::Load(text); !root_ || root_.IsNull()) {
       Error(Loc{1, 1}, "the sweep file is empty");
     } else if (!root_.IsMap()) {
       Error(root_,
@@ -1366,6 +1377,7 @@ absl::StatusOr<std::string> ApplySweepScale(const std::string& yaml_text,
                                             const std::string& scale,
                                             const std::string& file_name) {
   const std::string where = file_name.empty() ? "<sweep>" : file_name;
+  if (absl::Status s = CheckYamlLimits(yaml_text, where); !s.ok()) return s;
   try {
     YAML::Node root = YAML::Load(yaml_text);
     if (!root.IsMap()) {

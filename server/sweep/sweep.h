@@ -23,6 +23,7 @@
 #include "absl/status/statusor.h"
 #include "nlohmann/json.hpp"
 #include "server/sweep/task_catalog.h"
+#include "server/sweep/yaml_limits.h"
 
 namespace mtmarl::sweep {
 
@@ -74,6 +75,8 @@ struct ExpandedSweep {
 struct ExpandOptions {
   // Reject sweeps that expand to more jobs than this.
   int64_t max_jobs = 500000;
+  // Bounds checked on the text before it is parsed into nodes.
+  YamlLimits yaml_limits;
 };
 
 // Parses and validates `yaml_text`; on any problem returns INVALID_ARGUMENT
