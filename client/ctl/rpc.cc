@@ -169,9 +169,12 @@ absl::StatusOr<std::shared_ptr<Connection>> Connection::Create(
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(64 << 20);
   args.SetMaxSendMessageSize(64 << 20);
-  // Reconnect quickly after a coordinator restart.
-  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 200);
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 5000);
+  // Reconnect within about a second of a coordinator restart (gRPC's own
+  // channel backoff would otherwise grow to minutes; a refused connection
+  // to a stopped coordinator is cheap).
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
   conn->channel_ = grpc::CreateCustomChannel(options.address, creds, args);
   return conn;
 }

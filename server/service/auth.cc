@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <cstring>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/strip.h"
 #include "envs/common/file_util.h"
@@ -40,8 +41,9 @@ grpc::Status Authorizer::Check(
         "MTMARL_COORD_TOKEN");
   }
   std::string value(it->second.data(), it->second.size());
-  const std::string prefix = "Bearer ";
-  if (value.compare(0, prefix.size(), prefix) != 0) {
+  // RFC 7235 section 2.1: the scheme is case-insensitive ("bearer" too).
+  const std::string prefix = "bearer ";
+  if (!absl::StartsWithIgnoreCase(value, prefix)) {
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED,
                         "authorization metadata must be 'Bearer <token>'");
   }

@@ -407,6 +407,20 @@ class Services final : public v1::Coordinator::Service,
     return absl::OkStatus();
   }
 
+  // Whether `worker` is a new process under a known worker_id (its
+  // instance_id changed since the last call of this coordinator process).
+  // Kept in memory: after a coordinator restart the first call of each
+  // worker only records its instance.
+  bool Restarted(const v1::WorkerInfo& worker) {
+    if (worker.instance_id().empty() || worker.worker_id().empty())
+      return false;
+    std::lock_guard<std::mutex> lock(touch_mu_);
+    std::string& known = instances_[worker.worker_id()];
+    const bool restarted = !known.empty() && known != worker.instance_id();
+    known = worker.instance_id();
+    return restarted;
+  }
+
   // Worker rows are refreshed at most every min(1 s, TTL/4) per worker (the
   // heartbeat itself is the lease's write), which halves the writes per beat.
   bool ShouldTouch(const std::string& worker_id, bool draining, int64_t now) {
@@ -426,6 +440,18 @@ class Services final : public v1::Coordinator::Service,
                            v1::SynchronizeResponse* out) override {
     return Handle("Synchronize", ctx, Role::kWorker, [&]() -> absl::Status {
       store::Store* st = store();
+      if (Restarted(req->worker())) {
+        ASSIGN_OR_RETURN(
+            int released,
+            st->ReleaseWorkerLeases(
+                req->worker().worker_id(),
+                "worker " + req->worker().worker_id() +
+                    " restarted (new instance); its lease was released"));
+        if (released > 0) {
+          MT_LOG(INFO) << "worker " << req->worker().worker_id()
+                       << " restarted: released " << released << " lease(s)";
+        }
+      }
       if (ShouldTouch(req->worker().worker_id(), req->draining(), st->Now()) ||
           req->worker().worker_id().empty()) {
         RETURN_IF_ERROR(st->TouchWorker(req->worker(), req->draining()));
@@ -667,6 +693,7 @@ class Services final : public v1::Coordinator::Service,
   std::string read_only_why_;  // set before serving, then constant
   std::mutex touch_mu_;
   std::unordered_map<std::string, std::pair<int64_t, bool>> last_touch_;
+  std::unordered_map<std::string, std::string> instances_;  // by worker_id
 };
 
 // ---------------------------------------------------------------- server

@@ -15,6 +15,7 @@
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "server/client/coord_client.h"
+#include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/server.h"
 #include "server/sweep/digest.h"
@@ -257,6 +258,23 @@ TEST_F(ServiceTest, AuthOnRequiresTheTokenAndSeparatesRoles) {
   EXPECT_THAT(worker->Submit(req),
               StatusIs(absl::StatusCode::kPermissionDenied));
   EXPECT_OK(Client(kAdminToken)->Submit(req));
+}
+
+// RFC 7235 section 2.1: the auth scheme is case-insensitive.
+TEST(AuthorizerTest, BearerSchemeIsCaseInsensitive) {
+  const Authorizer auth(kAdminToken, "");
+  for (const std::string scheme :
+       {"Bearer ", "bearer ", "BEARER ", "bEaReR "}) {
+    const std::string value = scheme + kAdminToken;
+    const std::multimap<grpc::string_ref, grpc::string_ref> md{
+        {"authorization", value}};
+    EXPECT_TRUE(auth.Check(md, Role::kAdmin).ok()) << scheme;
+  }
+  const std::string basic = "Basic " + kAdminToken;
+  const std::multimap<grpc::string_ref, grpc::string_ref> md{
+      {"authorization", basic}};
+  EXPECT_EQ(auth.Check(md, Role::kAdmin).error_code(),
+            grpc::StatusCode::UNAUTHENTICATED);
 }
 
 TEST_F(ServiceTest, AuthOffOnLoopbackAndRefusedBeyondIt) {
@@ -507,6 +525,45 @@ TEST_F(ServiceTest, LeaseExpiryRequeuesAndStaleTokenIsRejected) {
             0u);
   EXPECT_THAT(server_->metrics()->Render(),
               HasSubstr("mtcoord_leases_expired_total 1"));
+}
+
+// A worker restarted under its name (new instance_id) gets its previous
+// instance's lease released at its first call, not one lease TTL later.
+TEST_F(ServiceTest, RestartedWorkerReleasesItsPreviousLeasesAtOnce) {
+  ServerConfig config = Config();
+  config.lease_ttl_ms = 60000;
+  StartServer(config);
+  auto c = Client();
+  SubmitSweep(c.get());
+  v1::SynchronizeRequest first = Idle("w", "cpu", 2000);
+  first.mutable_worker()->set_instance_id("instance-1");
+  ASSERT_OK_AND_ASSIGN(auto r1, c->Synchronize(first));
+  ASSERT_TRUE(r1.has_assignment());
+  const std::string job = r1.assignment().lease().job_id();
+  EXPECT_EQ(JobState(c.get(), job), "LEASED");
+  // The same instance calling again keeps its lease.
+  first.set_max_wait_ms(0);
+  ASSERT_OK(c->Synchronize(first).status());
+  EXPECT_NE(JobState(c.get(), job), "QUEUED");
+  v1::SynchronizeRequest again = Idle("w", "cpu", 2000);
+  again.mutable_worker()->set_instance_id("instance-2");
+  ASSERT_OK_AND_ASSIGN(auto r2, c->Synchronize(again));
+  ASSERT_TRUE(r2.has_assignment()) << r2.DebugString();
+  EXPECT_EQ(r2.assignment().lease().job_id(), job);
+  EXPECT_EQ(r2.assignment().lease().attempt(), 2);
+  v1::GetJobRequest req;
+  req.set_job_id(job);
+  v1::JobDetail d;
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJob, c->coordinator(), req, &d,
+                    "GetJob"));
+  const v1::Attempt* first_attempt = nullptr;
+  for (const auto& at : d.attempts())
+    if (at.attempt() == 1) first_attempt = &at;
+  ASSERT_NE(first_attempt, nullptr) << d.DebugString();
+  EXPECT_EQ(first_attempt->outcome(), v1::LOST);
+  EXPECT_THAT(first_attempt->message(), HasSubstr("restarted"));
+  EXPECT_EQ(d.job().lost_count(), 1);
+  EXPECT_EQ(d.job().error_count(), 0);
 }
 
 TEST_F(ServiceTest, CancellationReachesARunningJob) {

@@ -123,7 +123,7 @@ constexpr const char* kJobColumns =
     "j.created_at_ms, j.updated_at_ms, j.not_before_ms, "
     "COALESCE(j.lease_expires_at_ms,0), "
     "j.error_count, j.lost_count, j.preempt_count, j.paused, j.axes, "
-    "j.payload, j.seq";
+    "j.payload, j.seq, j.max_error_retries, j.max_lost_retries";
 
 void FillJob(const Stmt& s, v1::Job* job, bool with_payload) {
   job->set_id(s.Text(0));
@@ -146,6 +146,8 @@ void FillJob(const Stmt& s, v1::Job* job, bool with_payload) {
   job->set_lost_count(static_cast<int32_t>(s.Int(17)));
   job->set_preempt_count(static_cast<int32_t>(s.Int(18)));
   job->set_paused(s.Int(19) != 0);
+  job->set_max_error_retries(static_cast<int32_t>(s.Int(23)));
+  job->set_max_lost_retries(static_cast<int32_t>(s.Int(24)));
   job->set_axes_json(s.Text(20));
   if (with_payload) job->set_payload_json(s.Text(21));
 }
@@ -1278,6 +1280,22 @@ absl::StatusOr<std::optional<v1::Assignment>> Store::Claim(
           a.mutable_resume_checkpoint()->set_digest(ck.Text(0));
           a.mutable_resume_checkpoint()->set_size_bytes(ck.Int(1));
           a.set_resume_step(ck.Int(2));
+          // The best so far (best checkpoints carry a score): a worker with
+          // a fresh cache needs it to finish with the same best model.
+          ASSIGN_OR_RETURN(
+              Stmt bk,
+              db->Prepare("SELECT digest, size_bytes, step FROM checkpoints "
+                          "WHERE job_id=?1 AND state='committed' AND "
+                          "attempt >= ?2 AND score IS NOT NULL AND step <= ?3 "
+                          "ORDER BY step DESC LIMIT 1"));
+          bk.Bind(1, job_id).Bind(2, resume_from).Bind(3, a.resume_step());
+          ASSIGN_OR_RETURN(bool has_best, bk.Step());
+          if (has_best) {
+            a.mutable_resume_best_checkpoint()->set_name("best_checkpoint");
+            a.mutable_resume_best_checkpoint()->set_digest(bk.Text(0));
+            a.mutable_resume_best_checkpoint()->set_size_bytes(bk.Int(1));
+            a.set_resume_best_step(bk.Int(2));
+          }
         }
       } else if (kind == "eval") {
         json payload = json::parse(a.payload_json(), nullptr, false);
@@ -1325,8 +1343,10 @@ absl::StatusOr<std::optional<v1::Assignment>> Store::Claim(
       }
       json inputs = json::array();
       for (const auto& in : a.inputs()) inputs.push_back(in.digest());
-      if (!a.resume_checkpoint().digest().empty())
-        inputs.push_back(a.resume_checkpoint().digest());
+      for (const auto* ref :
+           {&a.resume_checkpoint(), &a.resume_best_checkpoint()}) {
+        if (!ref->digest().empty()) inputs.push_back(ref->digest());
+      }
       ASSIGN_OR_RETURN(
           Stmt at,
           db->Prepare("INSERT OR REPLACE INTO attempts(job_id, attempt, "
@@ -1807,6 +1827,35 @@ absl::StatusOr<v1::ReportResultResponse> Store::ReportResult(
   return out;
 }
 
+absl::StatusOr<int> Store::ReleaseWorkerLeases(const std::string& worker_id,
+                                               const std::string& message) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Db* db = writer_.get();
+  Txn txn(db);
+  RETURN_IF_ERROR(txn.status());
+  std::vector<std::string> held;
+  {
+    ASSIGN_OR_RETURN(
+        Stmt s,
+        db->Prepare("SELECT id FROM jobs WHERE worker_id=?1 AND state IN "
+                    "('LEASED','RUNNING','CANCELLING')"));
+    s.Bind(1, worker_id);
+    while (true) {
+      ASSIGN_OR_RETURN(bool r, s.Step());
+      if (!r) break;
+      held.push_back(s.Text(0));
+    }
+  }
+  for (const auto& id : held) {
+    RETURN_IF_ERROR(
+        RequeueOrFailLocked(id, "LOST", false, true, false, message));
+    MT_LOG(WARNING) << "job " << id << ": " << message;
+  }
+  RETURN_IF_ERROR(txn.Commit());
+  if (!held.empty()) Notify();
+  return static_cast<int>(held.size());
+}
+
 absl::StatusOr<int> Store::ReapExpired() {
   std::lock_guard<std::mutex> lock(mu_);
   Db* db = writer_.get();
@@ -2084,6 +2133,19 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
   std::vector<std::string> key_values;
   // Raw rows: the job's axes as (name, JSON text), dumped once per job.
   std::vector<std::pair<std::string, std::string>> axes_text;
+  // Raw rows also say where they come from: the sweep (the requested one,
+  // else the first by name that holds the job), the train job and the
+  // checkpoint the eval's successful attempt read.
+  static constexpr const char* kContextSql =
+      "SELECT COALESCE((SELECT name FROM sweeps WHERE id=?2), (SELECT "
+      "MIN(s.name) FROM sweep_jobs sj JOIN sweeps s ON s.id = sj.sweep_id "
+      "WHERE sj.job_id=?1), ''), "
+      "COALESCE(json_extract(j.payload, '$.train_job'), ''), "
+      "COALESCE((SELECT c.id FROM attempts a, json_each(a.inputs) d "
+      "JOIN checkpoints c ON c.digest = d.value AND c.job_id = "
+      "json_extract(j.payload, '$.train_job') WHERE a.job_id = j.id AND "
+      "a.outcome = 'EXITED_OK' ORDER BY a.attempt DESC LIMIT 1), '') "
+      "FROM jobs j WHERE j.id=?1";
   int64_t scanned = 0;
   while (true) {
     ASSIGN_OR_RETURN(bool r, s.Step());
@@ -2105,6 +2167,14 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
       if (request.raw()) {
         for (auto it = axes.begin(); it != axes.end(); ++it)
           axes_text.emplace_back(it.key(), it.value().dump());
+        ASSIGN_OR_RETURN(Stmt context, db->Prepare(kContextSql));
+        context.Bind(1, job).Bind(2, sweep_id);
+        ASSIGN_OR_RETURN(bool found, context.Step());
+        for (int i = 0; found && i < 3; ++i) {
+          static const char* const kNames[] = {"sweep", "train_job",
+                                               "checkpoint"};
+          axes_text.emplace_back(kNames[i], json(context.Text(i)).dump());
+        }
       }
       key_values.clear();
       for (const auto& g : group_by) {

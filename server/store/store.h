@@ -113,6 +113,11 @@ class Store {
   // ---- worker protocol
   // Registers / refreshes a worker (last_seen).
   absl::Status TouchWorker(const v1::WorkerInfo& worker, bool draining);
+  // Marks every lease held by `worker_id` LOST now (its process restarted;
+  // counted against the jobs' LOST budgets), with `message` on the attempts.
+  // Returns how many were released.
+  absl::StatusOr<int> ReleaseWorkerLeases(const std::string& worker_id,
+                                          const std::string& message);
   // Atomically claims the next leasable job of the worker's queues (in its
   // preference order); nullopt when there is none.
   absl::StatusOr<std::optional<v1::Assignment>> Claim(

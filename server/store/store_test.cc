@@ -288,6 +288,21 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
   ASSERT_OK_AND_ASSIGN(auto sweep, store_->GetSweep("small"));
   EXPECT_EQ(sweep.status(), "succeeded");
   EXPECT_EQ(sweep.jobs_by_state().at("SUCCEEDED"), 4);
+  // Raw rows name their sweep, train job and the checkpoint evaluated, with
+  // or without a sweep filter (mtctl --where/--group-by sweep read them).
+  for (const bool filtered : {true, false}) {
+    v1::QueryResultsRequest raw;
+    if (filtered) raw.set_sweep("small");
+    raw.set_raw(true);
+    ASSERT_OK_AND_ASSIGN(auto rows, store_->QueryResults(raw));
+    ASSERT_EQ(rows.rows_size(), 2);
+    for (const auto& r : rows.rows()) {
+      EXPECT_EQ(r.key().at("sweep"), "\"small\"");
+      EXPECT_EQ(r.key().at("train_job"), "\"" + t.lease().job_id() + "\"");
+      EXPECT_EQ(r.key().at("checkpoint"),
+                "\"ckpt-" + t.lease().job_id() + "-100\"");
+    }
+  }
 }
 
 TEST_F(StoreTest, ExpiredLeaseIsLostRequeuedWithBackoffAndStaleTokenRejected) {
@@ -502,6 +517,37 @@ TEST_F(StoreTest, RetryResumesFromLatestCommittedCheckpointUnlessFromScratch) {
   ASSERT_OK(store_->Retry(retry));
   v1::Assignment t3 = MustClaim("gpu");
   EXPECT_FALSE(t3.has_resume_checkpoint());
+}
+
+// A worker with a fresh cache gets the best checkpoint so far with the
+// latest (without it the resumed run cannot end with the best model).
+TEST_F(StoreTest, ResumeAssignmentCarriesTheNewestBestAtOrBeforeTheLatest) {
+  SubmitSmall();
+  FinishCollects();
+  v1::Assignment t = MustClaim("gpu");
+  auto commit = [&](int64_t step, const std::string& content, double score,
+                    bool scored) {
+    v1::CommitCheckpointRequest ck;
+    *ck.mutable_lease() = t.lease();
+    ck.set_step(step);
+    ck.mutable_artifact()->set_digest(Upload(content, "checkpoint"));
+    if (scored) {
+      ck.set_score(score);
+      ck.set_has_score(true);
+    }
+    ASSERT_OK(store_->CommitCheckpoint(ck));
+  };
+  commit(100, "best100", 0.5, true);
+  commit(200, "best200", 0.4, true);  // a lower score: still the newest best
+  commit(300, "latest300", 0, false);
+  now_ += 1001;
+  ASSERT_OK(store_->ReapExpired());
+  now_ += 500;
+  v1::Assignment t2 = MustClaim("gpu");
+  EXPECT_EQ(t2.resume_step(), 300);
+  EXPECT_EQ(t2.resume_best_checkpoint().digest(),
+            sweep::ArtifactDigest("best200"));
+  EXPECT_EQ(t2.resume_best_step(), 200);
 }
 
 TEST_F(StoreTest, GarbageCollectionKeepsBestAndLatest) {

@@ -166,20 +166,51 @@ JobOutcome RunTrain(JobContext& ctx) {
   (void)MakeDirs(out);
   const std::string latest = out + "/" + train::kLatestCheckpoint;
   const std::string best = out + "/" + train::kBestCheckpoint;
-  // The committed checkpoint is the single resume rule: a local leftover
-  // from an earlier attempt is replaced by it (or removed: from scratch).
+  // The committed checkpoints are the single resume rule: a local leftover
+  // from an earlier attempt is replaced by them (or removed: from scratch).
+  // The best so far comes with the latest, so a worker with a fresh cache
+  // ends with the same best model as the one that started the job.
   const v1::Assignment& a = ctx.assignment();
-  if (!a.resume_checkpoint().digest().empty()) {
-    auto file = ctx.FetchFile(a.resume_checkpoint());
-    if (!file.ok()) return JobOutcome::Failed(file.status(), true);
-    absl::Status s = CopyFile(*file, latest);
-    if (!s.ok()) return JobOutcome::Failed(s, true);
-    ctx.Log(absl::StrCat("resuming from committed checkpoint at step ",
-                         a.resume_step(), " (", a.resume_checkpoint().digest(),
-                         ")"));
+  const bool resuming = !a.resume_checkpoint().digest().empty();
+  // Steps already committed (either kind), and the newest committed best.
+  std::set<int64_t> committed;
+  int64_t best_committed_step = -1;
+  ::unlink(latest.c_str());
+  ::unlink(best.c_str());
+  if (resuming) {
+    for (const bool is_best : {false, true}) {
+      const v1::ArtifactRef& ref =
+          is_best ? a.resume_best_checkpoint() : a.resume_checkpoint();
+      if (ref.digest().empty()) continue;
+      auto file = ctx.FetchFile(ref);
+      if (!file.ok()) return JobOutcome::Failed(file.status(), true);
+      absl::Status s = CopyFile(*file, is_best ? best : latest);
+      if (!s.ok()) return JobOutcome::Failed(s, true);
+    }
+    auto info = train::ReadCheckpointInfo(latest);
+    if (!info.ok()) return JobOutcome::Failed(info.status(), true);
+    committed.insert(a.resume_step());
+    best_committed_step = info->best_step;
+    if (!a.resume_best_checkpoint().digest().empty()) {
+      committed.insert(a.resume_best_step());
+    }
+    if (info->best_step >= 0 && a.resume_best_step() != info->best_step) {
+      // Only from a coordinator or worker older than the best-first commit
+      // rule: the best model of that step is gone.
+      ctx.Log(absl::StrCat(
+          "warning: the checkpoint records its best at step ", info->best_step,
+          " but the coordinator has ",
+          a.resume_best_checkpoint().digest().empty()
+              ? std::string("no best checkpoint")
+              : absl::StrCat("the best of step ", a.resume_best_step())));
+    }
+    ctx.Log(absl::StrCat(
+        "resuming from committed checkpoint at step ", a.resume_step(), " (",
+        a.resume_checkpoint().digest(), ")",
+        a.resume_best_checkpoint().digest().empty()
+            ? std::string()
+            : absl::StrCat(", best so far at step ", a.resume_best_step())));
   } else {
-    ::unlink(latest.c_str());
-    ::unlink(best.c_str());
     ctx.Log("starting from step 0");
   }
   ctx.Log(absl::StrCat(
@@ -189,35 +220,37 @@ JobOutcome RunTrain(JobContext& ctx) {
       ctx.device() == "cpu" ? " (no CUDA available: training on the CPU)"
                             : ""));
   const int64_t total = config->train.num_updates;
-  std::atomic<double> best_score{-INFINITY};
   train::MetricsCallback on_metrics = [&](int64_t step,
                                           const train::Metrics& metrics) {
     for (const auto& [k, v] : metrics) {
       ctx.Metric(absl::StrCat("train/", k), step, v);
-      if (k == "eval/best_score") best_score.store(v);
     }
     ctx.SetProgress(step, total, "training");
   };
-  // Committer: uploads and commits new checkpoint files as they appear.
-  std::set<int64_t> committed;
-  int64_t seen_latest = -1, seen_best = -1;
+  // Committer: uploads and commits new checkpoint files as they appear. The
+  // fetched files of a resume are already committed.
+  int64_t seen_latest = MtimeNs(latest), seen_best = MtimeNs(best);
   std::mutex commit_mu;
-  auto commit_new = [&]() -> absl::Status {
-    std::lock_guard<std::mutex> lock(commit_mu);
-    for (const bool is_best : {true, false}) {
-      const std::string& path = is_best ? best : latest;
-      int64_t& seen = is_best ? seen_best : seen_latest;
-      const int64_t m = MtimeNs(path);
-      if (m < 0 || m == seen) continue;
-      const std::string snap =
-          ctx.work_dir() + (is_best ? "/commit-best.pt" : "/commit-latest.pt");
-      RETURN_IF_ERROR(CopyFile(path, snap));
-      seen = m;
-      auto info = train::ReadCheckpointInfo(snap);
-      if (!info.ok()) return info.status();
-      if (committed.count(info->step)) continue;
-      const double score = best_score.load();
-      const bool has_score = is_best && std::isfinite(score);
+  auto commit_if_new = [&](bool is_best) -> absl::Status {
+    const std::string& path = is_best ? best : latest;
+    int64_t& seen = is_best ? seen_best : seen_latest;
+    const int64_t m = MtimeNs(path);
+    if (m < 0 || m == seen) return absl::OkStatus();
+    const std::string snap =
+        ctx.work_dir() + (is_best ? "/commit-best.pt" : "/commit-latest.pt");
+    RETURN_IF_ERROR(CopyFile(path, snap));
+    auto info = train::ReadCheckpointInfo(snap);
+    if (!info.ok()) return info.status();
+    // A latest whose best is not committed yet waits (a resume elsewhere
+    // would get this latest without its best); a later one will do.
+    if (!is_best && info->best_step > best_committed_step)
+      return absl::OkStatus();
+    seen = m;
+    if (!committed.count(info->step)) {
+      // The score saved in the file itself: the metrics callback that
+      // reports it runs after the file is written.
+      const double score = info->best_score;
+      const bool has_score = is_best && info->best_step >= 0;
       auto id = ctx.CommitCheckpoint(
           snap, info->step, json{{"kind", is_best ? "best" : "latest"}}, score,
           has_score);
@@ -227,13 +260,16 @@ JobOutcome RunTrain(JobContext& ctx) {
                            is_best ? std::to_string(score) : "",
                            is_best ? ")" : ""));
     }
+    if (is_best)
+      best_committed_step = std::max(best_committed_step, info->step);
     return absl::OkStatus();
   };
-  // The resumed checkpoint is already committed.
-  if (!a.resume_checkpoint().digest().empty()) {
-    committed.insert(a.resume_step());
-    seen_latest = MtimeNs(latest);
-  }
+  // Best first: a latest checkpoint names its best's step.
+  auto commit_new = [&]() -> absl::Status {
+    std::lock_guard<std::mutex> lock(commit_mu);
+    RETURN_IF_ERROR(commit_if_new(/*is_best=*/true));
+    return commit_if_new(/*is_best=*/false);
+  };
   train::StopToken stop;
   std::atomic<bool> training{true};
   std::thread committer([&] {

@@ -237,6 +237,10 @@ absl::StatusOr<std::unique_ptr<Worker>> Worker::Create(
   w->hostname_ = host;
   if (w->config_.name.empty())
     w->config_.name = absl::StrCat(host, "-", ::getpid());
+  std::random_device entropy;
+  w->instance_id_ =
+      absl::StrCat(absl::Hex(entropy(), absl::kZeroPad8),
+                   absl::Hex(entropy(), absl::kZeroPad8), "-", ::getpid());
   return w;
 }
 
@@ -259,6 +263,7 @@ v1::WorkerInfo Worker::Info(int slot) const {
   info.set_memory_bytes(static_cast<int64_t>(pages) * page);
   info.set_cpu_cores(static_cast<int>(std::thread::hardware_concurrency()));
   info.set_version("0.1.0");
+  info.set_instance_id(instance_id_);
   for (const auto& [kind, runner] : runners_) info.add_kinds(kind);
   return info;
 }
@@ -266,7 +271,7 @@ v1::WorkerInfo Worker::Info(int slot) const {
 double Worker::Backoff(int failures) const {
   static thread_local std::mt19937 gen(std::random_device{}());
   const double base = std::min(config_.max_backoff_s,
-                               0.5 * std::pow(2.0, std::min(failures, 10)));
+                               0.1 * std::pow(2.0, std::min(failures, 10)));
   std::uniform_real_distribution<double> jitter(0.8, 1.2);
   return base * jitter(gen);
 }

@@ -52,10 +52,13 @@ struct WorkerConfig {
   std::string cache_dir;  // content-addressed cache + work dirs, required
   std::string name;       // worker id; default "<host>-<pid>"
   double preempt_window_s =
-      90;                     // SIGTERM -> checkpoint -> PREEMPTED within this
-  int idle_wait_ms = 20000;   // long-poll hold asked of the server
-  double max_backoff_s = 30;  // reconnect backoff cap
-  int threads = 1;            // threads a job may use (collect/eval)
+      90;                    // SIGTERM -> checkpoint -> PREEMPTED within this
+  int idle_wait_ms = 20000;  // long-poll hold asked of the server
+  // Retry backoff cap: 0.1 s doubling to this, +-20 % jitter. Short, so a
+  // restarted coordinator is picked up within about a second (a refused
+  // connection costs the coordinator nothing); docs/local-cluster.md.
+  double max_backoff_s = 1.0;
+  int threads = 1;  // threads a job may use (collect/eval)
 };
 
 // What a runner hands back when a job ends.
@@ -185,6 +188,7 @@ class Worker {
   std::vector<mtmarl::v1::Device> devices_;
   std::string device_;
   std::string hostname_;
+  std::string instance_id_;  // random per process (WorkerInfo.instance_id)
   std::atomic<bool> shutdown_{false};
   std::mutex mu_;
   std::condition_variable cv_;

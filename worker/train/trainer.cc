@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <map>
 
 #include "absl/strings/str_cat.h"
@@ -137,6 +138,10 @@ absl::StatusOr<CheckpointInfo> InfoFromDict(const TensorDict& dict,
                                    "train", nlohmann::json::object())));
   info.meta = meta.value("meta", nlohmann::json::object());
   info.step = dict.at("step").item<int64_t>();
+  if (dict.contains("best_step")) {
+    info.best_step = dict.at("best_step").item<int64_t>();
+    info.best_score = dict.at("best_score").item<double>();
+  }
   return info;
 }
 
@@ -465,7 +470,10 @@ absl::StatusOr<TrainResult> Trainer::Run(const StopToken& stop,
   result.stopped = im.step < tc.num_updates;
   result.best_step = im.best_step;
   result.best_score = im.best_step >= 0 ? im.best_score : 0.0;
-  if (result.best_checkpoint.empty() && im.best_step >= 0 && !best.empty()) {
+  // A resumed run may lack the best file (a checkpoint from a worker whose
+  // best was never committed); it then reports none rather than a missing one.
+  if (result.best_checkpoint.empty() && im.best_step >= 0 && !best.empty() &&
+      std::filesystem::exists(best)) {
     result.best_checkpoint = best;
   }
   result.last_checkpoint = latest;

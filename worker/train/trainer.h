@@ -144,6 +144,9 @@ struct CheckpointInfo {
   TrainConfig train;
   nlohmann::json meta;
   int64_t step = 0;
+  // The best evaluation up to `step` (-1: none yet) and its score.
+  int64_t best_step = -1;
+  double best_score = 0.0;
 };
 absl::StatusOr<CheckpointInfo> ReadCheckpointInfo(const std::string& path);
 
