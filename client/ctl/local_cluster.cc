@@ -1,6 +1,7 @@
 #include "client/ctl/local_cluster.h"
 
 #include <arpa/inet.h>
+#include <dirent.h>
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -9,8 +10,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <mutex>
@@ -239,27 +242,86 @@ absl::StatusOr<ClusterInfo> ReadLocalCluster(const std::string& data_dir) {
   return info;
 }
 
-absl::Status StopLocalCluster(const std::string& data_dir, double grace_s) {
+std::vector<int> FindWorkersOf(const std::string& address) {
+  std::vector<int> pids;
+  if (address.empty()) return pids;
+  DIR* proc = ::opendir("/proc");
+  if (proc == nullptr) return pids;
+  const uid_t me = ::getuid();
+  while (const dirent* e = ::readdir(proc)) {
+    char* end = nullptr;
+    const long pid = std::strtol(e->d_name, &end, 10);
+    if (pid <= 0 || *end != '\0' || pid == ::getpid()) continue;
+    struct stat st;
+    if (::stat(absl::StrCat("/proc/", pid).c_str(), &st) != 0 ||
+        st.st_uid != me) {
+      continue;
+    }
+    std::ifstream cmd(absl::StrCat("/proc/", pid, "/cmdline"),
+                      std::ios::binary);
+    std::vector<std::string> argv;
+    for (std::string arg; std::getline(cmd, arg, '\0');) argv.push_back(arg);
+    // argv[0], or argv[1] for a script run by an interpreter.
+    size_t first = 0;
+    while (first < argv.size() && first < 2 &&
+           BaseName(argv[first]) != "mtworker") {
+      ++first;
+    }
+    if (first >= argv.size() || first >= 2) continue;
+    for (size_t i = first + 1; i < argv.size(); ++i) {
+      if ((argv[i] == "--coordinator" && i + 1 < argv.size() &&
+           argv[i + 1] == address) ||
+          argv[i] == "--coordinator=" + address) {
+        if (ProcessAlive(static_cast<int>(pid), "mtworker"))
+          pids.push_back(static_cast<int>(pid));
+        break;
+      }
+    }
+  }
+  ::closedir(proc);
+  return pids;
+}
+
+absl::Status StopLocalCluster(const std::string& data_dir, double grace_s,
+                              std::vector<int>* also_stopped) {
   auto info = ReadLocalCluster(data_dir);
   if (!info.ok()) {
     if (absl::IsNotFound(info.status())) return absl::OkStatus();
     return info.status();
   }
   std::vector<std::string> errors;
-  // Workers first (they report PREEMPTED to the coordinator), in parallel.
-  std::vector<std::thread> stoppers;
   std::mutex mu;
+  auto stop_all = [&](const std::vector<std::pair<int, std::string>>& procs) {
+    std::vector<std::thread> stoppers;
+    for (const auto& [pid, program] : procs) {
+      stoppers.emplace_back([&, pid = pid, program = program] {
+        absl::Status s = StopProcess(pid, program, grace_s);
+        if (!s.ok()) {
+          std::lock_guard<std::mutex> lock(mu);
+          errors.push_back(std::string(s.message()));
+        }
+      });
+    }
+    for (auto& t : stoppers) t.join();
+  };
+  // Workers first (they report PREEMPTED to the coordinator), in parallel;
+  // then those started by hand against this coordinator.
+  std::vector<std::pair<int, std::string>> own;
   for (const auto& p : info->processes) {
-    if (p.name == "mtcoord") continue;
-    stoppers.emplace_back([&, p] {
-      absl::Status s = StopProcess(p.pid, ProgramOf(p), grace_s);
-      if (!s.ok()) {
-        std::lock_guard<std::mutex> lock(mu);
-        errors.push_back(std::string(s.message()));
-      }
-    });
+    if (p.name != "mtcoord") own.emplace_back(p.pid, ProgramOf(p));
   }
-  for (auto& t : stoppers) t.join();
+  stop_all(own);
+  const bool coordinator_alive = std::any_of(
+      info->processes.begin(), info->processes.end(),
+      [](const ProcessInfo& p) { return p.name == "mtcoord" && p.alive; });
+  if (coordinator_alive) {
+    std::vector<std::pair<int, std::string>> foreign;
+    for (int pid : FindWorkersOf(info->address)) {
+      foreign.emplace_back(pid, "mtworker");
+      if (also_stopped != nullptr) also_stopped->push_back(pid);
+    }
+    stop_all(foreign);
+  }
   for (const auto& p : info->processes) {
     if (p.name != "mtcoord") continue;
     absl::Status s = StopProcess(p.pid, ProgramOf(p), grace_s);
@@ -273,6 +335,27 @@ absl::Status StopLocalCluster(const std::string& data_dir, double grace_s) {
   return absl::OkStatus();
 }
 
+namespace {
+
+// Starts again, with their recorded arguments and logs, the workers of `info`
+// that are not alive; rewrites their pid files and cluster.json.
+absl::Status RestartDeadWorkers(ClusterInfo* info) {
+  for (auto& p : info->processes) {
+    if (p.name == "mtcoord" || p.alive) continue;
+    auto pid = SpawnDaemon(p.argv, p.log);
+    if (!pid.ok()) return pid.status();
+    p.pid = *pid;
+    p.alive = true;
+    RETURN_IF_ERROR(WriteFileAtomic(PidPath(info->data_dir, p.name),
+                                    absl::StrCat(p.pid, "\n")));
+    info->restarted.push_back(p.name);
+  }
+  if (info->restarted.empty()) return absl::OkStatus();
+  return WriteClusterFile(*info);
+}
+
+}  // namespace
+
 absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
                                               const ReadyProbe& probe) {
   if (config.data_dir.empty())
@@ -281,14 +364,18 @@ absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
     return absl::InvalidArgumentError("worker counts must be >= 0");
   }
   const std::string dir = config.data_dir;
-  // Reuse a live cluster; clear a dead one's leftovers.
+  // Reuse a cluster whose coordinator lives (restarting dead workers only:
+  // a new coordinator on a new port would cut the live workers off); clear
+  // a dead one's leftovers.
   if (FileExists(dir + "/cluster.json")) {
     auto existing = ReadLocalCluster(dir);
     if (existing.ok()) {
-      bool all_alive = !existing->processes.empty();
-      for (const auto& p : existing->processes)
-        all_alive = all_alive && p.alive;
-      if (all_alive) {
+      auto coord = std::find_if(
+          existing->processes.begin(), existing->processes.end(),
+          [](const ProcessInfo& p) { return p.name == "mtcoord"; });
+      if (coord != existing->processes.end() && coord->alive &&
+          probe(existing->address).ok()) {
+        RETURN_IF_ERROR(RestartDeadWorkers(&*existing));
         existing->already_running = true;
         return existing;
       }

@@ -57,14 +57,20 @@ struct ClusterInfo {
   std::string address;
   std::vector<ProcessInfo> processes;
   bool already_running = false;
+  // `up` on a cluster whose coordinator lives: the workers that had died and
+  // were started again (same name, cache and arguments).
+  std::vector<std::string> restarted;
 };
 
 // Answers OK once a coordinator at `address` serves requests.
 using ReadyProbe = std::function<absl::Status(const std::string& address)>;
 
-// Starts the cluster. When D already holds a live cluster, returns it with
-// already_running = true and starts nothing. On failure, whatever was started
-// is stopped again and the error quotes the end of the failing log.
+// Starts the cluster. When D already holds a cluster whose coordinator is
+// alive and answers, returns it with already_running = true, starting again
+// only the workers that died (listed in `restarted`); the coordinator and the
+// live workers are left alone. Otherwise leftovers are stopped and a new
+// cluster starts. On failure, whatever was started is stopped again and the
+// error quotes the end of the failing log.
 absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
                                               const ReadyProbe& probe);
 
@@ -73,8 +79,17 @@ absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
 absl::StatusOr<ClusterInfo> ReadLocalCluster(const std::string& data_dir);
 
 // Stops the cluster in `data_dir` (see above) and removes its address and pid
-// files; logs and data stay. OK when nothing is running.
-absl::Status StopLocalCluster(const std::string& data_dir, double grace_s);
+// files; logs and data stay. Workers started by hand against the cluster's
+// coordinator (an mtworker of this user whose command line names its address
+// after --coordinator) are stopped too, after the cluster's own and before
+// the coordinator; their pids go to `also_stopped` when given. OK when
+// nothing is running.
+absl::Status StopLocalCluster(const std::string& data_dir, double grace_s,
+                              std::vector<int>* also_stopped = nullptr);
+
+// Pids of this user's mtworker processes whose command line has
+// `--coordinator ADDRESS` (or `--coordinator=ADDRESS`).
+std::vector<int> FindWorkersOf(const std::string& address);
 
 // ---- process helpers (exposed for tests) ----
 

@@ -135,5 +135,62 @@ TEST(LocalClusterTest, UpWritesAddressAndPidsDownStopsEverything) {
   RemoveAll(dir).IgnoreError();
 }
 
+// `up` with a dead worker restarts just that worker: the coordinator keeps
+// its pid and port (a new one would cut the live workers off). `down` also
+// stops a worker started by hand against the cluster's coordinator, and
+// leaves one pointed elsewhere alone.
+TEST(LocalClusterTest, UpRestartsDeadWorkersAndDownStopsHandStartedOnes) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("lc"));
+  const std::string bin = dir + "/bin";
+  ASSERT_OK(MakeDirs(bin));
+  const std::string loop =
+      "trap 'exit 0' TERM\nwhile true; do sleep 0.05; done\n";
+  WriteScript(bin, "mtcoord", loop);
+  const std::string worker = WriteScript(bin, "mtworker", loop);
+  LocalClusterConfig config;
+  config.data_dir = dir + "/data";
+  config.bin_dir = bin;
+  config.cpu_workers = 2;
+  config.gpu_workers = 0;
+  auto probe = [](const std::string&) { return absl::OkStatus(); };
+  ASSERT_OK_AND_ASSIGN(ClusterInfo info, StartLocalCluster(config, probe));
+  ASSERT_EQ(info.processes.size(), 3u);
+  const ProcessInfo coord = info.processes[0];
+  ASSERT_EQ(coord.name, "mtcoord");
+  const ProcessInfo dead = info.processes[1], live = info.processes[2];
+  ASSERT_OK(StopProcess(dead.pid, "mtworker", 2));
+
+  ASSERT_OK_AND_ASSIGN(ClusterInfo again, StartLocalCluster(config, probe));
+  EXPECT_TRUE(again.already_running);
+  EXPECT_EQ(again.address, info.address);
+  EXPECT_EQ(again.restarted, std::vector<std::string>{dead.name});
+  ASSERT_EQ(again.processes.size(), 3u);
+  EXPECT_EQ(again.processes[0].pid, coord.pid);
+  EXPECT_EQ(again.processes[2].pid, live.pid);
+  EXPECT_NE(again.processes[1].pid, dead.pid);
+  EXPECT_EQ(again.processes[1].argv, dead.argv);
+  EXPECT_TRUE(ProcessAlive(again.processes[1].pid, "mtworker"));
+  ASSERT_OK_AND_ASSIGN(ClusterInfo read, ReadLocalCluster(config.data_dir));
+  EXPECT_EQ(read.processes[1].pid, again.processes[1].pid);
+
+  ASSERT_OK_AND_ASSIGN(
+      int by_hand,
+      SpawnDaemon({worker, "--coordinator", info.address, "--queue", "cpu"},
+                  dir + "/by-hand.log"));
+  ASSERT_OK_AND_ASSIGN(
+      int elsewhere,
+      SpawnDaemon({worker, "--coordinator", "127.0.0.1:1", "--queue", "cpu"},
+                  dir + "/elsewhere.log"));
+  EXPECT_EQ(FindWorkersOf(info.address).size(), 3u);  // 2 own + 1 by hand
+  std::vector<int> also;
+  ASSERT_OK(StopLocalCluster(config.data_dir, 2, &also));
+  EXPECT_EQ(also, std::vector<int>{by_hand});
+  EXPECT_FALSE(ProcessAlive(by_hand, ""));
+  EXPECT_FALSE(ProcessAlive(coord.pid, ""));
+  EXPECT_TRUE(ProcessAlive(elsewhere, "mtworker"));
+  ASSERT_OK(StopProcess(elsewhere, "mtworker", 2));
+  RemoveAll(dir).IgnoreError();
+}
+
 }  // namespace
 }  // namespace mtmarl::ctl

@@ -313,6 +313,9 @@ absl::Status CmdSubmit(Cli& cli, const std::string& file, bool dry_run,
   auto text = ReadFile(file);
   if (!text.ok())
     return absl::NotFoundError("cannot read the sweep file " + file);
+  // The coordinator applies the same limits; checking here says why at once
+  // (a UTF-16 file would otherwise fail inside protobuf with no reason).
+  RETURN_IF_ERROR(sweep::CheckYamlLimits(*text, file));
   if (!scale.empty()) {
     // --scale NAME: the file's `scales: {NAME: {...}}` override set.
     auto scaled = sweep::ApplySweepScale(*text, scale, file);
@@ -598,6 +601,11 @@ absl::Status CmdJob(Cli& cli, const std::string& job) {
                            j.worker_id().empty() ? "-" : j.worker_id());
   if (!j.axes_json().empty())
     std::cout << "axes: " << AxesText(j.axes_json()) << "\n";
+  // Separate budgets: worker deaths (lost) never spend the error budget.
+  std::cout << fmt::format(
+      "retries: errors {}/{}, lost {}/{}, preempted {} (free)\n",
+      j.error_count(), j.max_error_retries(), j.lost_count(),
+      j.max_lost_retries(), j.preempt_count());
   if (!j.message().empty()) std::cout << "message: " << j.message() << "\n";
   if (j.depends_on_size())
     std::cout << "depends on: " << absl::StrJoin(j.depends_on(), " ") << "\n";
@@ -980,16 +988,55 @@ absl::Status CmdReport(Cli& cli, const std::string& sweep_id,
   return absl::OkStatus();
 }
 
+// Cells of `sweeps` none of whose eval jobs succeeded while some ended for
+// good: they have no row in a results table, so they are named beside it.
+std::vector<std::string> CellsWithoutResults(
+    Cli& cli, const std::set<std::string>& sweeps) {
+  std::vector<std::string> out;
+  for (const auto& sw : sweeps) {
+    auto jobs = AllJobs(cli, sw, {}, {v1::EVAL});
+    if (!jobs.ok()) continue;
+    std::map<std::string, std::pair<int, int>> by_cell;  // (ok, ended badly)
+    for (const auto& j : *jobs) {
+      json ax = json::parse(j.axes_json().empty() ? "{}" : j.axes_json(),
+                            nullptr, false);
+      if (!ax.is_object()) ax = json::object();
+      ax.erase("seed");
+      auto& [ok, bad] = by_cell[ax.dump()];
+      if (j.state() == v1::SUCCEEDED) ++ok;
+      if (j.state() == v1::FAILED || j.state() == v1::UPSTREAM_FAILED ||
+          j.state() == v1::CANCELLED) {
+        ++bad;
+      }
+    }
+    for (const auto& [cell, counts] : by_cell) {
+      if (counts.first == 0 && counts.second > 0) {
+        out.push_back(fmt::format(
+            "warning: sweep {}: cell {} has no results: {} eval job(s) ended "
+            "FAILED, UPSTREAM_FAILED or CANCELLED (mtctl jobs --sweep {} "
+            "--state FAILED)",
+            sw, AxesText(cell), counts.second, sw));
+      }
+    }
+  }
+  return out;
+}
+
 absl::Status CmdResults(Cli& cli, ResultsOptions o, const std::string& pivot) {
   if (!pivot.empty())
     RETURN_IF_ERROR(ParsePivot(pivot, &o.pivot_rows, &o.pivot_cols));
   std::map<std::string, std::set<int64_t>> seeds;
   auto rows = FetchEvalRows(cli, o, &seeds);
   if (!rows.ok()) return rows.status();
+  // The coordinator applied --sweep (an id or a name); the rows carry the
+  // sweep's name, so filtering them again by an id would drop them all.
+  const std::optional<std::string> sweep_filter = o.sweep;
+  o.sweep.reset();
   // Expected seeds per sweep: the seeds of its train jobs (every cell exists
   // from submit on, finished or not).
   std::set<std::string> sweeps;
   for (const auto& r : *rows) sweeps.insert(r.sweep);
+  if (sweeps.empty() && sweep_filter) sweeps.insert(*sweep_filter);
   for (const auto& sw : sweeps) {
     auto jobs = AllJobs(cli, sw, {}, {v1::TRAIN});
     if (!jobs.ok()) continue;
@@ -1004,7 +1051,10 @@ absl::Status CmdResults(Cli& cli, ResultsOptions o, const std::string& pivot) {
       }
     }
   }
+  const std::vector<std::string> missing_cells =
+      CellsWithoutResults(cli, sweeps);
   auto table = ComputeResults(*rows, o);
+  for (const auto& line : missing_cells) std::cerr << line << "\n";
   if (!table.ok()) return table.status();
   cli.Print(*table);
   if (!o.raw && !cli.Json() &&
@@ -1138,7 +1188,8 @@ absl::Status CmdUp(Cli& cli, const std::string& data_dir, int cpu, int gpu,
   if (cli.Json()) {
     json j = {{"address", info->address},
               {"data_dir", info->data_dir},
-              {"already_running", info->already_running}};
+              {"already_running", info->already_running},
+              {"restarted", info->restarted}};
     for (const auto& p : info->processes) {
       j["processes"].push_back(
           {{"name", p.name}, {"pid", p.pid}, {"log", p.log}});
@@ -1149,6 +1200,10 @@ absl::Status CmdUp(Cli& cli, const std::string& data_dir, int cpu, int gpu,
   std::cerr << (info->already_running ? "local cluster already running at "
                                       : "local cluster up at ")
             << info->address << " (data dir " << info->data_dir << ")\n";
+  if (!info->restarted.empty()) {
+    std::cerr << "restarted the worker(s) that had died: "
+              << absl::StrJoin(info->restarted, ", ") << "\n";
+  }
   Table t;
   t.columns = {"process", "pid", "log"};
   for (const auto& p : info->processes) t.AddRow({p.name, p.pid, p.log});
@@ -1166,11 +1221,18 @@ absl::Status CmdDown(Cli& cli, const std::string& data_dir, double grace) {
     }
     return info.status();
   }
-  RETURN_IF_ERROR(StopLocalCluster(data_dir, grace));
+  std::vector<int> by_hand;
+  RETURN_IF_ERROR(StopLocalCluster(data_dir, grace, &by_hand));
   ForgetLastCluster(data_dir);
   std::cerr << "stopped " << info->processes.size()
             << " process(es) of the local cluster in " << data_dir
-            << " (logs and data kept)\n";
+            << " (logs and data kept)";
+  if (!by_hand.empty()) {
+    std::cerr << " and " << by_hand.size()
+              << " worker(s) started by hand against it (pid "
+              << absl::StrJoin(by_hand, ", ") << ")";
+  }
+  std::cerr << "\n";
   return absl::OkStatus();
 }
 
