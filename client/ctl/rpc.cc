@@ -172,9 +172,16 @@ absl::StatusOr<std::shared_ptr<Connection>> Connection::Create(
   // Reconnect within about a second of a coordinator restart (gRPC's own
   // channel backoff would otherwise grow to minutes; a refused connection
   // to a stopped coordinator is cheap).
+  // (GRPC_ARG_MIN_RECONNECT_BACKOFF_MS stays at its default: it is the
+  // minimum connect timeout, and a short one cuts handshakes off on a busy
+  // machine.)
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
-  args.SetInt(GRPC_ARG_MIN_RECONNECT_BACKOFF_MS, 100);
-  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 1000);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 500);
+  // A failed connection asks the resolver to resolve again, and gRPC spaces
+  // resolutions at least 30 s apart by default: the channel then kept
+  // failing calls with the old "Connection refused" for many seconds after
+  // the coordinator was back.
+  args.SetInt(GRPC_ARG_DNS_MIN_TIME_BETWEEN_RESOLUTIONS_MS, 250);
   conn->channel_ = grpc::CreateCustomChannel(options.address, creds, args);
   return conn;
 }

@@ -25,6 +25,7 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
   mtmarl_rel_test(worker_kill_test 600 1800)
   mtmarl_rel_test(coord_kill_test 300 1800)
   mtmarl_rel_test(worker_device_test 300 0)
+  mtmarl_rel_test(reconnect_test 300 0)
   if(MTMARL_WITH_TORCH)  # needs an mtworker that trains
     mtmarl_rel_test(resume_test 300 0)
   endif()

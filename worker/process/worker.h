@@ -55,9 +55,9 @@ struct WorkerConfig {
       90;                    // SIGTERM -> checkpoint -> PREEMPTED within this
   int idle_wait_ms = 20000;  // long-poll hold asked of the server
   // Retry backoff cap: 0.1 s doubling to this, +-20 % jitter. Short, so a
-  // restarted coordinator is picked up within about a second (a refused
-  // connection costs the coordinator nothing); docs/local-cluster.md.
-  double max_backoff_s = 1.0;
+  // restarted coordinator is picked up about a second after it serves (a
+  // refused connection costs nothing); docs/local-cluster.md.
+  double max_backoff_s = 0.5;
   int threads = 1;  // threads a job may use (collect/eval)
 };
 
