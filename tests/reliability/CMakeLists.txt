@@ -28,6 +28,7 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
   mtmarl_rel_test(reconnect_test 300 0)
   if(MTMARL_WITH_TORCH)  # needs an mtworker that trains
     mtmarl_rel_test(resume_test 300 0)
+    mtmarl_rel_test(chaos_test 900 3600)
   endif()
   if(TARGET mtmarl_coord_client)
     mtmarl_rel_test(disk_test 300 0 mtmarl_coord_client)

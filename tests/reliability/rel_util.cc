@@ -11,6 +11,8 @@
 #include <thread>
 
 #include "envs/common/file_util.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
 
 namespace mtmarl::rel {
 
@@ -174,6 +176,37 @@ std::map<std::string, std::string> JobStates(const std::string& addr,
   if (!jobs.is_array()) return out;
   for (const auto& j : jobs) out[j["job"]] = j["state"];
   return out;
+}
+
+int ExpectExactlyOnce(const std::string& addr, const std::string& sweep,
+                      const std::set<std::string>& kinds) {
+  int lost = 0;
+  nlohmann::json jobs = CtlAt(addr, {"jobs", "--sweep", sweep});
+  EXPECT_TRUE(jobs.is_array()) << jobs.dump();
+  if (!jobs.is_array()) return lost;
+  for (const auto& j : jobs) {
+    if (!kinds.count(j["kind"])) continue;
+    const std::string id = j["job"];
+    EXPECT_EQ(j["state"], "SUCCEEDED") << id;
+    nlohmann::json detail = CtlAt(addr, {"job", id});
+    EXPECT_TRUE(detail.is_object()) << id;
+    if (!detail.is_object()) continue;
+    int ok = 0;
+    for (const auto& a : detail["attempts"]) {
+      const std::string outcome = a["outcome"];
+      if (outcome == "EXITED_OK") ++ok;
+      if (outcome == "LOST") ++lost;
+      EXPECT_THAT(outcome, ::testing::AnyOf("EXITED_OK", "LOST", "PREEMPTED"))
+          << id << " attempt " << a["attempt"];
+    }
+    EXPECT_EQ(ok, 1) << id << ": " << detail["attempts"].dump();
+    if (j["kind"] == "collect") {
+      EXPECT_EQ(detail["outputs"].size(), 1u) << id;
+      if (detail["outputs"].size() == 1)
+        EXPECT_EQ(detail["outputs"][0]["name"], "dataset");
+    }
+  }
+  return lost;
 }
 
 std::string Tail(const std::string& path, size_t n) {

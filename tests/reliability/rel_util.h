@@ -11,6 +11,7 @@
 #include <sys/types.h>
 
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -72,6 +73,13 @@ nlohmann::json CtlAt(const std::string& addr,
 // Every job (mtctl jobs) as id -> state.
 std::map<std::string, std::string> JobStates(const std::string& addr,
                                              const std::string& sweep = "");
+
+// gtest expectations on every job of `kinds` ("collect", "train", "eval")
+// in `sweep`: SUCCEEDED, exactly one EXITED_OK attempt, every other attempt
+// LOST or PREEMPTED (never a second success, never FAILED); a collect job has
+// one "dataset" output. Returns the number of LOST attempts.
+int ExpectExactlyOnce(const std::string& addr, const std::string& sweep,
+                      const std::set<std::string>& kinds);
 
 // Last `n` bytes of a file (for failure messages).
 std::string Tail(const std::string& path, size_t n = 3000);

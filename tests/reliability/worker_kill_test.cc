@@ -302,32 +302,9 @@ class WorkerKillTest : public CoordinatorTest {
     return true;
   }
 
-  // Every job of `kinds`: SUCCEEDED, exactly one EXITED_OK attempt, the
-  // other attempts LOST (never a second success, never FAILED).
   void CheckExactlyOnce(const std::string& sweep,
                         const std::set<std::string>& kinds, int* lost) {
-    json jobs = CtlAt(addr_, {"jobs", "--sweep", sweep});
-    ASSERT_TRUE(jobs.is_array());
-    for (const auto& j : jobs) {
-      if (!kinds.count(j["kind"])) continue;
-      const std::string id = j["job"];
-      EXPECT_EQ(j["state"], "SUCCEEDED") << id;
-      json detail = CtlAt(addr_, {"job", id});
-      ASSERT_TRUE(detail.is_object()) << id;
-      int ok = 0;
-      for (const auto& a : detail["attempts"]) {
-        const std::string outcome = a["outcome"];
-        if (outcome == "EXITED_OK") ++ok;
-        if (outcome == "LOST") ++*lost;
-        EXPECT_THAT(outcome, ::testing::AnyOf("EXITED_OK", "LOST", "PREEMPTED"))
-            << id << " attempt " << a["attempt"];
-      }
-      EXPECT_EQ(ok, 1) << id << ": " << detail["attempts"].dump();
-      if (j["kind"] == "collect") {
-        ASSERT_EQ(detail["outputs"].size(), 1u) << id;
-        EXPECT_EQ(detail["outputs"][0]["name"], "dataset");
-      }
-    }
+    *lost += ExpectExactlyOnce(addr_, sweep, kinds);
   }
 
   std::string Report() const {
