@@ -27,7 +27,9 @@
 // batch of a VecEnv (6 instances, 400 steps), which must come out the same
 // with 1 and 2 threads and with and without buffers_persist (exit 1 if not).
 // Comparing the digests of two builds checks that an optimisation left every
-// trajectory bit-identical.
+// trajectory bit-identical; the digests of every task are stored in
+// envs/registry/testdata/trajectory_digests.txt and checked by
+// trajectory_digest_test (envs/registry/trajectory_digest.h has the code).
 #include <time.h>
 
 #include <algorithm>
@@ -46,6 +48,7 @@
 #include "envs/core/family_layout.h"
 #include "envs/core/vec_env.h"
 #include "envs/registry/registry.h"
+#include "envs/registry/trajectory_digest.h"
 
 namespace mtmarl::envs {
 namespace {
@@ -76,64 +79,6 @@ std::string CpuModel() {
   return "unknown";
 }
 
-// Picks a random legal action per agent row of `masks` (row width a): one
-// rng.Below(#legal) per agent, the k-th set bit of the legal-action bitmask
-// (none drawn for a row without legal actions: action 0). Rows of at most 8
-// actions (every family here) use 256-entry tables for the count and the
-// k-th bit, so the pick has no data-dependent branch (the bit-clearing loop
-// it replaces cost a misprediction per agent); the actions drawn are the
-// same either way.
-struct LegalTables {
-  uint8_t count[256];
-  uint8_t kth[256][8];
-  LegalTables() {
-    for (int bits = 0; bits < 256; ++bits) {
-      int n = 0;
-      for (int k = 0; k < 8; ++k) {
-        kth[bits][k] = 0;
-        if (bits & (1 << k)) kth[bits][n++] = static_cast<uint8_t>(k);
-      }
-      count[bits] = static_cast<uint8_t>(n);
-    }
-  }
-};
-const LegalTables kLegal;
-
-inline void RandomLegal(const uint8_t* masks, int agents, int a, Rng& rng,
-                        int32_t* out) {
-  if (a <= 8) {
-    for (int i = 0; i < agents; ++i) {
-      const uint8_t* m = masks + static_cast<size_t>(i) * a;
-      unsigned bits = 0;
-      for (int k = 0; k < a; ++k) bits |= static_cast<unsigned>(m[k] != 0) << k;
-      const int legal = kLegal.count[bits];
-      out[i] = legal == 0
-                   ? 0
-                   : kLegal.kth[bits][rng.Below(static_cast<uint64_t>(legal))];
-    }
-    return;
-  }
-  for (int i = 0; i < agents; ++i) {
-    const uint8_t* m = masks + static_cast<size_t>(i) * a;
-    uint64_t bits = 0;
-    int legal = 0;
-    for (int k = 0; k < a && k < 64; ++k) {
-      const int on = m[k] != 0;
-      bits |= static_cast<uint64_t>(on) << k;
-      legal += on;
-    }
-    if (legal == 0) {
-      out[i] = 0;
-      continue;
-    }
-    for (uint64_t pick = rng.Below(static_cast<uint64_t>(legal)); pick > 0;
-         --pick) {
-      bits &= bits - 1;
-    }
-    out[i] = __builtin_ctzll(bits);
-  }
-}
-
 struct Rate {
   double env_steps_per_s = 0;
   double agent_steps_per_s = 0;
@@ -142,97 +87,6 @@ struct Rate {
   // the caller's time drawing actions (while it draws, the other threads
   // wait in Step, and that stays counted).
   double step_agent_steps_per_s = 0;
-};
-
-// One env of `task` with its caller-owned buffers, stepped with random legal
-// actions: what BenchRaw times and DigestRaw checksums.
-struct RawRig {
-  explicit RawRig(const Task& task)
-      : env(task.make_env(1, 0)),
-        spec(env->spec()),
-        obs(static_cast<size_t>(spec.num_agents) * spec.obs_dim),
-        rewards(spec.num_agents),
-        masks(static_cast<size_t>(spec.num_agents) * spec.num_actions),
-        actions(spec.num_agents) {
-    env->WriteObservations(absl::MakeSpan(obs));
-    env->WriteActionMasks(absl::MakeSpan(masks));
-  }
-  // One step (auto-reset), then observations and masks written.
-  StepResult Step() {
-    RandomLegal(masks.data(), spec.num_agents, spec.num_actions, rng,
-                actions.data());
-    StepResult r;
-    env->Step(actions, absl::MakeSpan(rewards), &r);
-    if (r.terminated || r.truncated) env->Reset();
-    env->WriteObservations(absl::MakeSpan(obs));
-    env->WriteActionMasks(absl::MakeSpan(masks));
-    return r;
-  }
-
-  std::unique_ptr<Env> env;
-  const EnvSpec& spec;
-  std::vector<float> obs, rewards;
-  std::vector<uint8_t> masks;
-  std::vector<int32_t> actions;
-  Rng rng{2};
-};
-
-// `batch` instances of `task` in a VecEnv over its family's padded layout,
-// with the batch buffers: what BenchVec times and DigestVec checksums.
-// Not movable (the VecEnv refers to the layout).
-struct VecRig {
-  VecRig(const Task& task, int batch, int threads, bool persist)
-      : task(task),
-        layout(*FamilyLayout::Create(TasksOf(task.family), true)),
-        n(layout.max_agents()),
-        a(layout.max_actions()),
-        obs(static_cast<size_t>(batch) * n * layout.obs_width()),
-        rewards(static_cast<size_t>(batch) * n),
-        team(batch),
-        masks(static_cast<size_t>(batch) * n * a),
-        term(batch),
-        trunc(batch),
-        actions(static_cast<size_t>(batch) * n),
-        out{absl::MakeSpan(obs),     absl::MakeSpan(masks),
-            absl::MakeSpan(rewards), absl::MakeSpan(team),
-            absl::MakeSpan(term),    absl::MakeSpan(trunc)} {
-    VecEnvConfig config;
-    config.seed = 3;
-    config.num_threads = threads;
-    config.buffers_persist = persist;
-    std::vector<const Task*> inst(batch, &task);
-    vec = *VecEnv::Create(layout, inst, config);
-    vec->ResetAll(out);
-  }
-  VecRig(const VecRig&) = delete;
-  VecRig& operator=(const VecRig&) = delete;
-
-  int batch() const { return static_cast<int>(team.size()); }
-  // Draws the actions of one batch step on the calling thread (as a sampler
-  // would), for the task's real agents only (absent rows' actions are
-  // ignored).
-  void DrawActions() {
-    for (int b = 0; b < batch(); ++b) {
-      const size_t row = static_cast<size_t>(b) * n;
-      RandomLegal(masks.data() + row * a, task.spec.num_agents, a, rng,
-                  actions.data() + row);
-    }
-  }
-  // One batch step.
-  void Step() {
-    DrawActions();
-    vec->Step(actions, out);
-  }
-
-  const Task& task;
-  FamilyLayout layout;
-  const int n, a;
-  std::vector<float> obs, rewards, team;
-  std::vector<uint8_t> masks, term, trunc;
-  std::vector<int32_t> actions;
-  VecStepBuffers out;
-  std::unique_ptr<VecEnv> vec;
-  Rng rng{4};
 };
 
 Rate BenchRaw(const Task& task, double seconds) {
@@ -278,77 +132,15 @@ Rate BenchVec(const Task& task, int batch, int threads, bool persist,
           agent_steps / elapsed, agent_steps / wall, agent_steps / step_cpu};
 }
 
-// FNV-1a over bytes.
-struct Digest {
-  uint64_t h = 1469598103934665603ull;
-  void Add(const void* data, size_t n) {
-    const uint8_t* p = static_cast<const uint8_t*>(data);
-    for (size_t i = 0; i < n; ++i) {
-      h ^= p[i];
-      h *= 1099511628211ull;
-    }
-  }
-  template <typename T>
-  void Add(const std::vector<T>& v) {
-    Add(v.data(), v.size() * sizeof(T));
-  }
-};
-
-uint64_t DigestRaw(const Task& task, int steps) {
-  RawRig rig(task);
-  Digest d;
-  d.Add(rig.obs);
-  d.Add(rig.masks);
-  for (int t = 0; t < steps; ++t) {
-    const StepResult r = rig.Step();
-    const uint8_t flags[2] = {r.terminated, r.truncated};
-    d.Add(rig.rewards);
-    d.Add(&r.team_reward, sizeof(r.team_reward));
-    d.Add(flags, 2);
-    d.Add(rig.obs);
-    d.Add(rig.masks);
-  }
-  return d.h;
-}
-
-uint64_t DigestVec(const Task& task, int batch, int threads, bool persist,
-                   int steps) {
-  VecRig rig(task, batch, threads, persist);
-  Digest d;
-  d.Add(rig.obs);
-  d.Add(rig.masks);
-  for (int t = 0; t < steps; ++t) {
-    rig.Step();
-    d.Add(rig.obs);
-    d.Add(rig.masks);
-    d.Add(rig.rewards);
-    d.Add(rig.team);
-    d.Add(rig.term);
-    d.Add(rig.trunc);
-  }
-  return d.h;
-}
-
 int DigestMain(bool all, const std::string& filter) {
-  std::printf("%-26s %16s %16s\n", "task", "raw", "vec");
+  std::printf("%s\n", DigestHeaderLine().c_str());
   bool consistent = true;
   for (const Task& t : AllTasks()) {
     if (!all && t.split != Split::kTrain) continue;
     if (!filter.empty() && !absl::StrContains(t.name, filter)) continue;
-    const uint64_t raw = DigestRaw(t, 3000);
-    const uint64_t vec = DigestVec(t, 6, 1, false, 400);
-    bool same = true;
-    for (int threads : {1, 2}) {
-      for (bool persist : {false, true}) {
-        if (threads == 1 && !persist) continue;
-        same = same && DigestVec(t, 6, threads, persist, 400) == vec;
-      }
-    }
-    consistent = consistent && same;
-    std::printf("%-26s %016llx %016llx%s\n", t.name.c_str(),
-                static_cast<unsigned long long>(raw),
-                static_cast<unsigned long long>(vec),
-                same ? "" : "  MISMATCH across threads/persist");
+    const TaskDigest d = ComputeTaskDigest(t);
+    consistent = consistent && d.consistent;
+    std::printf("%s\n", DigestLine(t.name, d).c_str());
     std::fflush(stdout);
   }
   return consistent ? 0 : 1;

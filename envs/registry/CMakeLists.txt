@@ -16,3 +16,12 @@ endforeach()
 mtmarl_cc_test(NAME registry_test SRCS registry_test.cc DEPS mtmarl_envs)
 # The generic conformance suite over every registered task.
 mtmarl_cc_test(NAME conformance_test SRCS conformance_test.cc DEPS mtmarl_envs TIMEOUT 900)
+
+# Fixed trajectories and their digests (env_bench --digest and the stored
+# digests in testdata/, checked by trajectory_digest_test; docs/envs.md).
+mtmarl_cc_library(NAME mtmarl_envs_digest
+  SRCS trajectory_digest.cc
+  HDRS trajectory_digest.h
+  DEPS mtmarl_envs absl::strings absl::str_format absl::status absl::statusor)
+mtmarl_cc_test(NAME trajectory_digest_test SRCS trajectory_digest_test.cc
+  DEPS mtmarl_envs_digest)
