@@ -5,17 +5,28 @@ mtmarl_cc_library(NAME mtmarl_envs
   SRCS registry.cc
   HDRS registry.h
   DEPS mtmarl_envs_core absl::strings)
+set(built_families "")
 foreach(family lbf rware connector smax)
   if(TARGET mtmarl_envs_${family})
     string(TOUPPER ${family} FAMILY_UPPER)
     target_link_libraries(mtmarl_envs PUBLIC mtmarl_envs_${family})
     target_compile_definitions(mtmarl_envs PRIVATE MTMARL_HAVE_${FAMILY_UPPER})
+    list(APPEND built_families ${family})
   endif()
 endforeach()
+# The tests learn from CMake, not from the registry, which families this build
+# has (MTMARL_BUILT_FAMILIES="lbf,rware,..."), so an empty or partial registry
+# in a build with the families fails instead of skipping.
+string(JOIN "," built_families_csv ${built_families})
 
 mtmarl_cc_test(NAME registry_test SRCS registry_test.cc DEPS mtmarl_envs)
 # The generic conformance suite over every registered task.
 mtmarl_cc_test(NAME conformance_test SRCS conformance_test.cc DEPS mtmarl_envs TIMEOUT 900)
+foreach(test registry_test conformance_test)
+  if(TARGET ${test})
+    target_compile_definitions(${test} PRIVATE MTMARL_BUILT_FAMILIES="${built_families_csv}")
+  endif()
+endforeach()
 
 # Fixed trajectories and their digests (env_bench --digest and the stored
 # digests in testdata/, checked by trajectory_digest_test; docs/envs.md).

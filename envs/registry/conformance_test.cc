@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_split.h"
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
 #include "envs/core/canvas.h"
@@ -377,6 +378,20 @@ std::string TestName(const ::testing::TestParamInfo<std::string>& info) {
     if (!std::isalnum(static_cast<unsigned char>(c))) c = '_';
   }
   return s;
+}
+
+// The suite is instantiated over the registry; a build without any family
+// (MTMARL_BUILT_FAMILIES, from CMake) has no cases, but a build with families
+// whose registry lacks them fails here instead of passing with fewer cases.
+TEST(ConformanceCoverage, EveryBuiltFamilyHasCases) {
+  const std::vector<std::string> built =
+      absl::StrSplit(MTMARL_BUILT_FAMILIES, ',', absl::SkipEmpty());
+  for (const std::string& f : built) {
+    EXPECT_FALSE(TasksOf(f).empty())
+        << "this build has the " << f << " family but the conformance suite "
+        << "has no task of it";
+  }
+  EXPECT_EQ(TaskNames().empty(), built.empty());
 }
 
 GTEST_ALLOW_UNINSTANTIATED_PARAMETERIZED_TEST(ConformanceTest);

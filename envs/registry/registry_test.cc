@@ -2,6 +2,7 @@
 
 #include <set>
 
+#include "absl/strings/str_split.h"
 #include "envs/common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -12,12 +13,28 @@ namespace {
 using ::mtmarl::testing::StatusIs;
 using ::testing::HasSubstr;
 
-std::vector<std::string> MissingFamilies() {
-  std::vector<std::string> missing;
-  for (const std::string& f : Families()) {
-    if (TasksOf(f).empty()) missing.push_back(f);
+// The families this build compiled in, as CMake knows them (not as the
+// registry reports them: an empty registry in a full build must fail).
+std::set<std::string> BuiltFamilies() {
+  return absl::StrSplit(MTMARL_BUILT_FAMILIES, ',', absl::SkipEmpty());
+}
+
+bool Built(const std::string& family) {
+  return BuiltFamilies().count(family) > 0;
+}
+
+TEST(RegistryTest, EveryBuiltFamilyIsRegistered) {
+  for (const std::string& f : BuiltFamilies()) {
+    EXPECT_FALSE(TasksOf(f).empty())
+        << "this build has the " << f << " family but the registry has none "
+        << "of its tasks";
   }
-  return missing;
+  for (const std::string& f : Families()) {
+    if (!Built(f)) {
+      EXPECT_TRUE(TasksOf(f).empty()) << f;
+    }
+  }
+  EXPECT_EQ(AllTasks().empty(), BuiltFamilies().empty());
 }
 
 TEST(RegistryTest, NamesAreUniqueAndConsistent) {
@@ -47,7 +64,7 @@ TEST(RegistryTest, GroupedByFamilyInOrder) {
 }
 
 TEST(RegistryTest, LbfTable) {
-  if (TasksOf("lbf").empty()) GTEST_SKIP() << "lbf not built";
+  if (!Built("lbf")) GTEST_SKIP() << "this build has no lbf family";
   EXPECT_EQ(TasksOf("lbf").size(), 9u);
   EXPECT_EQ(TasksOf("lbf", Split::kTrain).size(), 5u);
   EXPECT_EQ(TasksOf("lbf", Split::kTest).size(), 4u);
@@ -55,7 +72,7 @@ TEST(RegistryTest, LbfTable) {
 }
 
 TEST(RegistryTest, UnknownNamesGetSuggestions) {
-  if (TasksOf("lbf").empty()) GTEST_SKIP() << "lbf not built";
+  if (!Built("lbf")) GTEST_SKIP() << "this build has no lbf family";
   EXPECT_THAT(FindTask("lbf/8x8-2p-3f"),
               StatusIs(absl::StatusCode::kNotFound,
                        HasSubstr("did you mean lbf/8x8-2p-2f")));
@@ -67,12 +84,11 @@ TEST(RegistryTest, UnknownNamesGetSuggestions) {
 }
 
 TEST(RegistryTest, PaperCatalogueHas62Tasks) {
-  const std::vector<std::string> missing = MissingFamilies();
-  if (!missing.empty()) {
-    std::string list;
-    for (const std::string& m : missing) list += " " + m;
-    GTEST_SKIP() << "families not built yet:" << list;
-  }
+  std::string missing;
+  for (const std::string& f : Families())
+    if (!Built(f)) missing += " " + f;
+  if (!missing.empty())
+    GTEST_SKIP() << "this build lacks the families" << missing;
   int train = 0, test = 0;
   for (const Task& t : AllTasks()) (t.split == Split::kTrain ? train : test)++;
   EXPECT_EQ(AllTasks().size(), 62u);

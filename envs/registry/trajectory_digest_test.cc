@@ -86,6 +86,7 @@ TEST(TrajectoryDigestTest, StoredDigestsAreConsistentAcrossVecEnvVariants) {
 }
 
 TEST(TrajectoryDigestTest, DigestsAreDeterministicAndSeeTheTrajectory) {
+  ASSERT_FALSE(AllTasks().empty()) << "no task is registered";
   const Task& t = AllTasks().front();
   EXPECT_EQ(DigestRaw(t, 50), DigestRaw(t, 50));
   EXPECT_NE(DigestRaw(t, 50), DigestRaw(t, 51));
