@@ -125,26 +125,50 @@ for line in read("sampler.txt").splitlines():
     if m and ("mmap" in m.group(1) or "zstd" in m.group(1) or "cache" in m.group(1)):
         add(f"sampler seq/s ({m.group(1).strip()})", m.group(4))
 
-# Evaluation: batched vs one episode at a time, the same evaluator and path
-# (eval_bench rows: task path mode episodes seconds cpu_s episodes/s ...).
+# Evaluation. The >= 30x target has one definition here, and its verdict is
+# this script's: batched vs one episode at a time through the same evaluator
+# and the same model path, the fast path (model::SableExecutor), which is the
+# path the evaluator runs (eval_bench rows: task path mode episodes seconds
+# cpu_s episodes/s ...). The reference path's ratio and the cross-path ratio
+# (batched fast path vs one at a time over the net's recurrent API, what a
+# hand-written loop would call) are printed for information, with no target.
+EVAL_TARGET = 30
 ev = {}
 for line in read("eval.txt").splitlines():
     parts = line.split()
     if len(parts) >= 9 and parts[2] in ("batched", "single"):
         n, wall, cpu = int(parts[3]), float(parts[4]), float(parts[5])
         ev.setdefault((parts[0], parts[1]), {})[parts[2]] = (n, wall, cpu)
+
+
+def rate(mode):
+    """(episodes/s wall, episodes/s CPU) of an eval_bench row."""
+    n, wall, cpu = mode
+    return n / wall, (n / cpu if cpu > 0 else 0)
+
+
 for (task, path), modes in sorted(ev.items()):
     if "batched" in modes and "single" in modes:
-        (nb, wb, cb), (ns, ws, cs) = modes["batched"], modes["single"]
-        wall_ratio = (nb / wb) / (ns / ws)
-        cpu_ratio = (nb / cb) / (ns / cs) if cb > 0 and cs > 0 else 0
-        add(f"eval {task} episodes/s, {path} path (wall; CPU ratio)", f"{nb / wb:.2f}",
-            f"{ns / ws:.2f} (one at a time)", f"{wall_ratio:.1f}x (cpu {cpu_ratio:.1f}x)",
-            ">= 30x", "yes" if wall_ratio >= 30 else "no")
+        (bw, bc), (sw, sc) = rate(modes["batched"]), rate(modes["single"])
+        wall_ratio = bw / sw
+        cpu_ratio = bc / sc if bc > 0 and sc > 0 else 0
+        verdict = path == "fast"
+        add(f"eval {task} episodes/s, {path} path, batched vs one at a time "
+            f"(wall; CPU ratio)", f"{bw:.2f}", f"{sw:.2f} (one at a time)",
+            f"{wall_ratio:.1f}x (cpu {cpu_ratio:.1f}x)",
+            f">= {EVAL_TARGET}x" if verdict else "",
+            ("yes" if wall_ratio >= EVAL_TARGET else "no") if verdict else "")
     if task == "rware/medium-32ag" and path == "fast" and "batched" in modes:
         n, wall, cpu = modes["batched"]
         add(f"eval rware/medium-32ag {n} episodes, embed 64 (s wall; CPU s)",
             f"{wall:.1f} ({cpu:.1f} CPU)", "", "", "<= 60", "yes" if wall <= 60 else "no")
+for task in sorted({t for t, _ in ev}):
+    fast, ref = ev.get((task, "fast"), {}), ev.get((task, "reference"), {})
+    if "batched" in fast and "single" in ref:
+        bw, sw = rate(fast["batched"])[0], rate(ref["single"])[0]
+        add(f"eval {task} episodes/s, batched fast path vs one at a time over the "
+            f"recurrent API (cross-path, no target)", f"{bw:.2f}", f"{sw:.2f} (one at a time)",
+            f"{bw / sw:.1f}x", "", "")
 
 # Coordinator: ours vs the raw gRPC floor (an empty unary Ping in the same
 # process, same threads, clients and channels).
