@@ -19,6 +19,8 @@ PACKAGES=(
   # Tests and benchmarks
   googletest libgtest-dev libgmock-dev libbenchmark-dev python3 python3-numpy python3-zarr
   python3-yaml
+  # The TLS / mTLS tests make their self-signed certificates with the openssl CLI
+  openssl
   # Benchmark peer (bench/peers/sable_peer.py): Debian's PyTorch 1.13
   python3-torch
   # Deploy tests: a live single-node Slurm (deploy/slurm/single-node.sh)

@@ -24,6 +24,7 @@ namespace mtmarl::service {
 namespace {
 
 using ::mtmarl::testing::StatusIs;
+using ::testing::ContainsRegex;
 using ::testing::HasSubstr;
 using ::testing::Not;
 
@@ -503,10 +504,10 @@ TEST_F(ServiceTest, LeaseExpiryRequeuesAndStaleTokenIsRejected) {
   v1::Assignment b = MustLease(c.get(), "cpu");
   EXPECT_EQ(b.lease().job_id(), a.lease().job_id());
   EXPECT_EQ(b.lease().attempt(), 2);
-  EXPECT_GE(server_->metrics()->Render().find("mtcoord_leases_expired_total 1"),
-            0u);
+  // Exactly one expiry: the whole sample line (HasSubstr would also accept
+  // "... 10").
   EXPECT_THAT(server_->metrics()->Render(),
-              HasSubstr("mtcoord_leases_expired_total 1"));
+              ContainsRegex("\nmtcoord_leases_expired_total 1\n"));
 }
 
 TEST_F(ServiceTest, CancellationReachesARunningJob) {
