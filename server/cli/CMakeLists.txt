@@ -5,3 +5,6 @@ mtmarl_cc_binary(NAME mtcoord SRCS mtcoord_main.cc
 
 mtmarl_cc_test(NAME mtcoord_cli_test SRCS mtcoord_cli_test.cc DEPS mtmarl_coord_client
   LABELS integration NEEDS mtcoord)
+# /metrics over HTTP and grpc.health.v1 from another process (docs/coordinator.md "Operations").
+mtmarl_cc_test(NAME mtcoord_endpoints_test SRCS mtcoord_endpoints_test.cc
+  DEPS mtmarl_coord_client LABELS integration TIMEOUT 120 NEEDS mtcoord)

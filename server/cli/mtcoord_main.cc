@@ -20,6 +20,7 @@
 #include "absl/synchronization/mutex.h"
 #include "envs/common/logging.h"
 #include "server/service/auth.h"
+#include "server/service/metrics.h"
 #include "server/service/server.h"
 #include "server/store/db.h"
 #include "yaml-cpp/yaml.h"
@@ -303,6 +304,11 @@ int main(int argc, char** argv) {
   }
   // Machine-readable line for scripts and tests that pass --listen host:0.
   std::printf("mtcoord listening on %s\n", (*server)->address().c_str());
+  // Second line only with --metrics-listen (host:0 picks the port).
+  if (!(*server)->metrics()->address().empty()) {
+    std::printf("mtcoord metrics on http://%s/metrics\n",
+                (*server)->metrics()->address().c_str());
+  }
   std::fflush(stdout);
   std::thread signals([&] {
     int sig = 0;

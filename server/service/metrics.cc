@@ -59,6 +59,12 @@ absl::Status CoordMetrics::Expose(const std::string& address) {
     return absl::UnavailableError(
         absl::StrCat("cannot serve /metrics on ", address, ": ", e.what()));
   }
+  // The bound port (the one picked when `address` asks for port 0).
+  const std::vector<int> ports = exposer_->GetListeningPorts();
+  const size_t colon = address.rfind(':');
+  address_ = ports.empty() || colon == std::string::npos
+                 ? address
+                 : absl::StrCat(address.substr(0, colon + 1), ports.front());
   return absl::OkStatus();
 }
 

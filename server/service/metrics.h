@@ -30,8 +30,12 @@ class CoordMetrics {
  public:
   CoordMetrics();
   ~CoordMetrics();
-  // Starts serving /metrics on `address` (host:port). Empty = no exposer.
+  // Starts serving /metrics on `address` (host:port; port 0 picks a free
+  // one). Empty = no exposer.
   absl::Status Expose(const std::string& address);
+  // "host:port" /metrics is served on (the port picked for port 0); empty
+  // when not exposed.
+  const std::string& address() const { return address_; }
   void ObserveRpc(const std::string& method, int code, double seconds);
   void SetJobs(const std::map<std::string, int64_t>& by_state);
   void SetQueueDepth(const std::map<std::string, int64_t>& by_queue);
@@ -43,6 +47,7 @@ class CoordMetrics {
  private:
   std::shared_ptr<prometheus::Registry> registry_;
   std::unique_ptr<prometheus::Exposer> exposer_;
+  std::string address_;
   prometheus::Family<prometheus::Histogram>* rpc_latency_;
   prometheus::Family<prometheus::Counter>* rpc_total_;
   prometheus::Family<prometheus::Gauge>* jobs_;
