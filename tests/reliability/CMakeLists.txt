@@ -23,6 +23,15 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
     endif()
   endfunction()
   mtmarl_rel_test(worker_kill_test 600 1800)
+  # Whether this build's mtworker has the training core: then a train job
+  # that is never leased fails the train/eval kill test instead of skipping.
+  get_property(runs_train GLOBAL PROPERTY MTMARL_WORKER_RUNS_TRAIN)
+  if(runs_train)
+    set(runs_train 1)
+  else()
+    set(runs_train 0)
+  endif()
+  target_compile_definitions(worker_kill_test PRIVATE MTMARL_WORKER_RUNS_TRAIN=${runs_train})
   mtmarl_rel_test(coord_kill_test 300 1800)
   mtmarl_rel_test(worker_device_test 300 0)
   if(TARGET mtmarl_coord_client)

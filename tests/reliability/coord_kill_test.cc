@@ -38,11 +38,12 @@ int64_t NowMs() {
       .count();
 }
 
-std::string Sweep(int collect_jobs) {
+std::string Sweep(int collect_jobs, const std::string& name = "r2") {
   std::string rollouts;
   for (int i = 0; i < collect_jobs; ++i)
     rollouts += (i ? ", " : "") + std::to_string(10 + 2 * i);
-  return "name: r2\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
+  return "name: " + name +
+         "\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
          "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
          "dataset: {rollouts: [" +
          rollouts +
@@ -69,7 +70,13 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
                     log = root + "/coord.log";
   ::setenv("HOME", root.c_str(), 1);
   const int jobs = Slow() ? 24 : 8;
-  const int kills = Slow() ? 12 : 3;
+  // Even kills land at a random moment; odd ones are aimed: they wait (up to
+  // 24 s) until a job holds a lease, so that kills with a job running and
+  // leases spanning a restart happen on an idle and on a loaded machine
+  // alike. An idle machine finishes the 8 collect jobs (~0.5 s each) before
+  // the second kill, so an aimed kill first submits two more collect jobs
+  // when none is left to run.
+  const int kills = Slow() ? 12 : 4;
   Rng rng(Slow() ? 99 : 42, 2);
 
   Child coord;
@@ -92,16 +99,39 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
                             root + "/w" + std::to_string(i) + ".log"));
   }
   std::vector<std::pair<int64_t, int64_t>> outages;  // (kill, restart) ms
-  int killed_with_running = 0;
+  int killed_with_running = 0, top_ups = 0;
+  // A job holds a lease (LEASED: the worker is starting it; RUNNING).
+  auto any_running = [](const std::map<std::string, std::string>& states) {
+    for (const auto& [id, st] : states)
+      if (st == "RUNNING" || st == "LEASED") return true;
+    return false;
+  };
   for (int k = 0; k < kills; ++k) {
     std::this_thread::sleep_for(std::chrono::milliseconds(
         static_cast<int>(700 + rng.Uniform() * 2500)));
     std::map<std::string, std::string> before = JobStates(addr, sweep);
-    for (const auto& [id, st] : before)
-      if (st == "RUNNING" || st == "LEASED") {
-        ++killed_with_running;
-        break;
+    if (k % 2 == 1) {
+      // An aimed kill. When every job that can run has finished (a fast
+      // machine), a top-up sweep of two more collect jobs gives the workers
+      // something to hold a lease on.
+      std::map<std::string, std::string> all = JobStates(addr);
+      bool pending = false;
+      for (const auto& [id, st] : all)
+        if (id.rfind("c-", 0) == 0 && st != "SUCCEEDED") pending = true;
+      if (!pending) {
+        const std::string more = root + "/more-" + std::to_string(k) + ".yaml";
+        std::ofstream(more) << Sweep(2, "r2-more-" + std::to_string(k));
+        ASSERT_TRUE(CtlAt(addr, {"submit", more}).is_object());
+        ++top_ups;
       }
+      for (int polls = 0; polls < 240 && !any_running(all); ++polls) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        all = JobStates(addr);
+      }
+      if (any_running(all)) ++killed_with_running;
+    } else if (any_running(before)) {
+      ++killed_with_running;
+    }
     const int64_t kill_ms = NowMs();
     ASSERT_TRUE(coord.Signal(SIGKILL));
     // The index is consistent right after the crash.
@@ -127,7 +157,7 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
   }
   const bool done = e2e::WaitFor(
       [&] {
-        for (const auto& [id, st] : JobStates(addr, sweep))
+        for (const auto& [id, st] : JobStates(addr))
           if (id.rfind("c-", 0) == 0 && st != "SUCCEEDED") return false;
         return true;
       },
@@ -144,7 +174,7 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
 
   // Exactly one success per job; count leases that spanned a restart.
   int reattached = 0, lost = 0;
-  for (const auto& [id, st] : JobStates(addr, sweep)) {
+  for (const auto& [id, st] : JobStates(addr)) {
     if (id.rfind("c-", 0) != 0) continue;
     json d = CtlAt(addr, {"job", id});
     ASSERT_TRUE(d.is_object());
@@ -169,11 +199,22 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
   ASSERT_TRUE(resub.is_object());
   EXPECT_EQ(resub["new_jobs"], 0);
   std::printf(
-      "R2: %d collect jobs, %d coordinator kills (%d with a job running), "
-      "%d successful attempts spanned a restart, %d LOST attempts\n",
-      jobs, kills, killed_with_running, reattached, lost);
+      "R2: %d collect jobs (+%d top-up sweeps of 2), %d coordinator kills "
+      "(%d with a job leased), %d successful attempts spanned a restart, %d "
+      "LOST attempts\n",
+      jobs, top_ups, kills, killed_with_running, reattached, lost);
   RecordProperty("kills", kills);
+  RecordProperty("killed_with_running", killed_with_running);
   RecordProperty("reattached", reattached);
+  // What the test is named for: every kill aimed at a running job landed
+  // while one ran, and at least one of those attempts lived through the
+  // restart on its original lease (a restart that dropped leases would make
+  // every such attempt LOST and retried instead).
+  EXPECT_GE(killed_with_running, kills / 2)
+      << "kills that landed while a job was RUNNING";
+  EXPECT_GE(reattached, 1)
+      << "no successful attempt spanned a coordinator restart: leases were "
+         "not honoured across it";
   for (auto& c : w) c.Signal(SIGKILL);
   coord.Signal(SIGTERM);
   EXPECT_EQ(coord.Wait(20), 0);

@@ -446,7 +446,8 @@ TEST_F(WorkerKillTest, StalledWorkerLosesItsLeaseAndDoesNotWriteTwice) {
 // (the job RUNNING on the killed worker, with progress for train) before the
 // kill. Every job SUCCEEDED exactly once and the results table has one
 // `return` row per cell. Needs an mtworker with the training core
-// (docs/local-cluster.md "Job kinds"); skipped otherwise.
+// (docs/local-cluster.md "Job kinds"); skipped in a build without it, and a
+// failure in a build with it when no train job is leased.
 TEST_F(WorkerKillTest, TrainAndEvalSucceedExactlyOnceAndResultsMatchCells) {
   const int cells = Slow() ? 4 : 2;
   // Train (200 updates) and eval (3000 episodes) jobs long enough to be seen
@@ -468,9 +469,16 @@ TEST_F(WorkerKillTest, TrainAndEvalSucceedExactlyOnceAndResultsMatchCells) {
       },
       150);
   if (!takes_train) {
+    const std::string jobs = CtlAt(addr_, {"jobs", "--sweep", sweep}).dump();
     workers_[0]->Signal(SIGKILL);
-    GTEST_SKIP() << "this mtworker does not run train jobs: "
-                 << CtlAt(addr_, {"jobs", "--sweep", sweep}).dump();
+    // CMake knows whether mtworker was linked with the training core; only a
+    // collect-only build may skip.
+    if (MTMARL_WORKER_RUNS_TRAIN) {
+      FAIL() << "this build's mtworker has the training core, but no train "
+                "job was leased within 150 s: "
+             << jobs << Tail(root_ + "/w0.log");
+    }
+    GTEST_SKIP() << "this build's mtworker does not run train jobs: " << jobs;
   }
   std::vector<std::string> plan = {"mid-train", "startup", "mid-train",
                                    "mid-eval",  "startup", "mid-eval"};
