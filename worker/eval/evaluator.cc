@@ -143,6 +143,18 @@ void StepReference(model::SableNetImpl& net, algos::ActionRule rule,
 
 }  // namespace
 
+absl::Status CheckReferenceReturn(const std::string& task, double reference) {
+  if (std::isnan(reference)) return absl::OkStatus();
+  if (std::isfinite(reference) && reference > 0) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(
+      "task '", task, "': reference return ", reference,
+      " is not a positive number; normalised scores divide by it, so a value "
+      "<= 0 would flip or break them. The reference is the expert's mean "
+      "return recorded in the task's dataset manifest (or given with "
+      "--reference TASK=RETURN); fix the task's expert or give a positive "
+      "reference"));
+}
+
 absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
                                             algos::ActionRule rule,
                                             const envs::FamilyLayout& layout,
@@ -150,6 +162,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
                                             const EvalOptions& options,
                                             double reference_return,
                                             const ProgressCallback& progress) {
+  RETURN_IF_ERROR(CheckReferenceReturn(task.name, reference_return));
   const int task_index = layout.IndexOf(&task);
   if (task_index < 0) {
     return absl::InvalidArgumentError(absl::StrCat(
@@ -299,7 +312,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
   for (int l : res.lengths) len += l;
   res.mean_length = len / res.episodes;
   res.reference_return = reference_return;
-  if (std::isfinite(reference_return) && reference_return != 0) {
+  if (std::isfinite(reference_return)) {  // > 0, checked above
     res.normalised_return = res.mean_return / reference_return;
   }
   double won = 0, deliveries = 0, connections = 0, eaten = 0;
@@ -356,6 +369,12 @@ absl::StatusOr<EvalReport> EvaluateCheckpoint(
           info.meta[kMetaReferenceReturns].get<std::map<std::string, double>>();
     }
     for (const auto& [k, v] : config.reference_returns) refs[k] = v;
+    // Every reference is checked before any episode runs (no partial report).
+    for (const std::string& name : names) {
+      auto it = refs.find(name);
+      if (it != refs.end())
+        RETURN_IF_ERROR(CheckReferenceReturn(name, it->second));
+    }
     EvalReport report;
     report.checkpoint = config.checkpoint;
     report.checkpoint_step = info.step;

@@ -93,9 +93,15 @@ struct EvalReport {
 using ProgressCallback =
     std::function<void(const std::string& task, int done, int total)>;
 
+// A task's reference return (the normaliser of its score) must be a positive
+// finite number: a negative one would flip the sign of the normalised score
+// and zero divides by zero. NaN means "no reference given" and is OK.
+// INVALID_ARGUMENT naming the task otherwise.
+absl::Status CheckReferenceReturn(const std::string& task, double reference);
+
 // Evaluates `net` (already on its device) on one task of `layout`.
-// INVALID_ARGUMENT if the task is not in the layout or the widths differ
-// from the model's.
+// INVALID_ARGUMENT if the task is not in the layout, the widths differ
+// from the model's, or the reference return fails CheckReferenceReturn.
 absl::StatusOr<TaskEvalResult> EvaluateTask(
     model::SableNetImpl& net, algos::ActionRule rule,
     const envs::FamilyLayout& layout, const envs::Task& task,

@@ -150,5 +150,61 @@ TEST(EvaluatorTest, EvaluateCheckpointEndToEndAndBadInput) {
   EXPECT_FALSE(EvaluateCheckpoint(cfg).ok());
 }
 
+// A reference return <= 0 would flip (or divide by zero) the normalised
+// score: it is refused, naming the task, before any episode runs.
+TEST(EvaluatorTest, NonPositiveReferenceReturnsAreRefusedNamingTheTask) {
+  ASSERT_OK_AND_ASSIGN(envs::FamilyLayout layout,
+                       train::FamilyLayoutFor("lbf", false));
+  ASSERT_OK_AND_ASSIGN(const envs::Task* task, envs::FindTask("lbf/8x8-2p-2f"));
+  model::SableNet net(ConfigFor(layout));
+  net->Initialize(1);
+  EvalOptions opts;
+  opts.episodes = 2;
+  for (double ref : {-2.0, 0.0, -1e-9, static_cast<double>(INFINITY)}) {
+    int progress_calls = 0;
+    EXPECT_THAT(
+        EvaluateTask(*net, algos::ActionRule::kSamplePolicy, layout, *task,
+                     opts, ref,
+                     [&](const std::string&, int, int) { ++progress_calls; })
+            .status(),
+        StatusIs(absl::StatusCode::kInvalidArgument,
+                 HasSubstr("lbf/8x8-2p-2f")))
+        << "reference " << ref;
+    EXPECT_EQ(progress_calls, 0) << "no episode runs with a bad reference";
+  }
+  EXPECT_OK(CheckReferenceReturn("lbf/8x8-2p-2f", NAN));  // none given
+  EXPECT_OK(CheckReferenceReturn("lbf/8x8-2p-2f", 0.3));
+
+  // Through a checkpoint: a bad override for the second task fails the whole
+  // evaluation before the first task is played.
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("evaluator_ref_test"));
+  train::TrainerOptions to;
+  to.model = ConfigFor(layout);
+  to.algorithm.kind = algos::AlgorithmKind::kBc;
+  to.model.q_head = model::QHeadKind::kNone;
+  to.train.device = "cpu";
+  nlohmann::json names = nlohmann::json::array();
+  for (const auto* t : layout.tasks()) names.push_back(t->name);
+  to.meta = {{kMetaFamily, "lbf"},
+             {kMetaLayoutTasks, names},
+             {kMetaWithAgentId, false},
+             {kMetaTrainTasks, {"lbf/8x8-2p-2f"}}};
+  ASSERT_OK_AND_ASSIGN(auto trainer, train::Trainer::Create(to, nullptr));
+  ASSERT_OK(trainer->SaveCheckpoint(dir + "/best.pt"));
+  EvalJobConfig cfg;
+  cfg.checkpoint = dir + "/best.pt";
+  cfg.device = "cpu";
+  cfg.options.episodes = 2;
+  cfg.tasks = {"lbf/8x8-2p-2f", "lbf/12x12-4p-5f"};
+  cfg.reference_returns = {{"lbf/8x8-2p-2f", 0.5}, {"lbf/12x12-4p-5f", -0.4}};
+  int played = 0;
+  EXPECT_THAT(
+      EvaluateCheckpoint(cfg, [&](const std::string&, int, int) { ++played; })
+          .status(),
+      StatusIs(absl::StatusCode::kInvalidArgument,
+               HasSubstr("lbf/12x12-4p-5f")));
+  EXPECT_EQ(played, 0);
+}
+
 }  // namespace
 }  // namespace mtmarl::eval

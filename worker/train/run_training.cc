@@ -96,6 +96,11 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                                         const RunOptions& run) {
   ASSIGN_OR_RETURN(std::vector<const envs::Task*> tasks,
                    ResolveTrainTasks(config));
+  // A non-positive normaliser would only fail (or silently flip the score) at
+  // the first evaluation, after training time was spent.
+  for (const auto& [task, ref] : config.reference_returns) {
+    RETURN_IF_ERROR(eval::CheckReferenceReturn(task, ref));
+  }
   ASSIGN_OR_RETURN(envs::FamilyLayout layout,
                    FamilyLayoutFor(config.env, config.with_agent_id));
 

@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 #include "envs/common/file_util.h"
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
@@ -108,6 +110,15 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
   bad = cfg;
   bad.train_tasks = {"smax/3m"};
   EXPECT_FALSE(RunTraining(bad, nullptr, StopToken(), run).ok());
+  // A non-positive normaliser is refused before any update, naming the task.
+  bad = cfg;
+  bad.out_dir = dir + "/negative_reference";
+  bad.reference_returns = {{"lbf/8x8-2p-2f", -1.0}};
+  EXPECT_THAT(
+      RunTraining(bad, nullptr, StopToken(), run).status(),
+      ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
+                                  ::testing::HasSubstr("lbf/8x8-2p-2f")));
+  EXPECT_FALSE(std::filesystem::exists(bad.out_dir + "/" + kLatestCheckpoint));
   bad = cfg;
   bad.out_dir = dir + "/other";
   EXPECT_THAT(
