@@ -90,7 +90,9 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
       {"ablations",
        {{"hl_gauss", VType::kBool, true},
         {"shuffle_agents", VType::kBool, true},
-        {"balanced_batching", VType::kBool, true}}},
+        {"balanced_batching", VType::kBool, true},
+        // Optional (no default, so files without it keep their job ids).
+        {"agent_id", VType::kBool, nullptr}}},
       {"eval",
        {{"episodes", VType::kInt, 320, 1},
         {"checkpoint", VType::kString, "best", 0, {"best", "latest"}},

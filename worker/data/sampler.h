@@ -17,8 +17,9 @@
 //  * padding (§6.1): agents to N_max (zero obs row incl. the id block, legal
 //    only action 0, action 0, reward 0, agent_mask 0), observation entity
 //    blocks to the family's maximum counts with each block's "absent" value,
-//    actions to A_max (padded actions illegal). The one-hot agent id of size
-//    N_max is prepended by default and stays with its agent when shuffled.
+//    actions to A_max (padded actions illegal). With `with_agent_id` (off by
+//    default, as the paper) a one-hot agent id of size N_max is added and
+//    stays with its agent when shuffled.
 //  * agent permutation (§6.2): one random permutation of the N_max slots per
 //    batch, shared by every sequence and time step; `pads_last` instead
 //    permutes only the real agents of each sequence (own permutation per
@@ -70,7 +71,7 @@ struct SamplerConfig {
   bool mask_padding = true;    // false: agent_mask = 1 on padded slots too
   bool shuffle_agents = true;  // §6.2 random agent order per update
   bool pads_last = false;      // permute real agents only; pads stay last
-  bool with_agent_id = true;   // prepend one-hot id of size N_max
+  bool with_agent_id = false;  // one-hot id of size N_max (og-marl; not paper)
 
   QualityFilter quality = QualityFilter::kAll;
   int max_rollouts = 0;  // 0 = every rollout; else L evenly spaced rollouts

@@ -64,6 +64,9 @@ class SamplerTest : public ::testing::Test {
     c.prefetch = 0;
     c.layout_scope = SamplerConfig::LayoutScope::kDatasets;
     c.resolve_task = data::testing::ToyResolver();
+    // The id block tags each agent, which several tests read (off by
+    // default).
+    c.with_agent_id = true;
     return c;
   }
   static std::vector<std::string> Dirs(std::vector<std::string> tasks) {

@@ -126,6 +126,8 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   // Dataset subset and the paper's ablations go to the sampler.
   j["quality"] = p.value("dataset", json::object()).value("quality", "all");
   j["balance_tasks"] = ab.value("balanced_batching", true);
+  // Agent-id one-hot: off unless the sweep asks (the paper feeds no ids).
+  if (ab.contains("agent_id")) j["with_agent_id"] = ab["agent_id"];
   // Datasets: one input per train task.
   json dirs = json::array();
   json refs = json::object();

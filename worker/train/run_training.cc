@@ -90,6 +90,30 @@ absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(const std::string& env,
   return envs::FamilyLayout::Create(all, with_agent_id);
 }
 
+namespace {
+
+model::ModelConfig CompleteModel(const TrainJobConfig& config,
+                                 const envs::FamilyLayout& layout,
+                                 const envs::Task& first_task) {
+  model::ModelConfig m = config.model;
+  m.obs_width = layout.obs_width();
+  m.num_actions = layout.max_actions();
+  m.value_min = first_task.value_min;
+  m.value_max = first_task.value_max;
+  return m;
+}
+
+}  // namespace
+
+absl::StatusOr<model::ModelConfig> TrainedModelConfig(
+    const TrainJobConfig& config) {
+  ASSIGN_OR_RETURN(std::vector<const envs::Task*> tasks,
+                   ResolveTrainTasks(config));
+  ASSIGN_OR_RETURN(envs::FamilyLayout layout,
+                   FamilyLayoutFor(config.env, config.with_agent_id));
+  return CompleteModel(config, layout, *tasks.front());
+}
+
 absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                                         const MetricsCallback& on_metrics,
                                         const StopToken& stop,
@@ -105,11 +129,7 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                    FamilyLayoutFor(config.env, config.with_agent_id));
 
   TrainerOptions opts;
-  opts.model = config.model;
-  opts.model.obs_width = layout.obs_width();
-  opts.model.num_actions = layout.max_actions();
-  opts.model.value_min = tasks.front()->value_min;
-  opts.model.value_max = tasks.front()->value_max;
+  opts.model = CompleteModel(config, layout, *tasks.front());
   opts.algorithm = config.algorithm;
   opts.train = config.train;
   opts.out_dir = config.out_dir;

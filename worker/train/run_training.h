@@ -46,6 +46,12 @@ absl::StatusOr<std::vector<const envs::Task*>> ResolveTrainTasks(
 absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(const std::string& env,
                                                    bool with_agent_id);
 
+// The complete network config RunTraining trains for `config`: config.model
+// with obs_width and num_actions from the env's family layout (agent ids as
+// config.with_agent_id says) and the HL-Gauss support of the env.
+absl::StatusOr<model::ModelConfig> TrainedModelConfig(
+    const TrainJobConfig& config);
+
 }  // namespace mtmarl::train
 
 #endif  // MTMARL_WORKER_TRAIN_RUN_TRAINING_H_

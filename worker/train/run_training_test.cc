@@ -11,6 +11,7 @@
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
 #include "worker/eval/evaluator.h"
+#include "worker/model/sable.h"
 
 namespace mtmarl::train {
 namespace {
@@ -125,6 +126,36 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
       RunTraining(bad, nullptr, StopToken(), RunOptions()).status(),
       ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
                                   ::testing::HasSubstr("dataset_dirs")));
+}
+
+// The default training job is the paper's network: no agent ids, so on RWARE
+// the trained observation width is Jumanji's 66 features and embed 64 gives
+// the paper's 116,582 parameters. Ids (the switch) add N_max = 32 columns:
+// width 98, 65 parameters per id at embed 64.
+TEST(RunTrainingTest, DefaultIsThePapersParameterCountAtTheTrainedWidth) {
+  TrainJobConfig cfg;
+  cfg.env = "rware";
+  cfg.model.embed_dim = 64;
+  ASSERT_OK_AND_ASSIGN(model::ModelConfig m, TrainedModelConfig(cfg));
+  EXPECT_EQ(m.obs_width, 66);
+  EXPECT_EQ(m.num_actions, 5);
+  EXPECT_EQ(m.q_head, model::QHeadKind::kHlGauss);
+  EXPECT_EQ(m.value_min, -20);
+  EXPECT_EQ(m.value_max, 20);
+  model::SableNet net(m);
+  EXPECT_EQ(net->NumParameters(), 116582);
+
+  cfg.with_agent_id = true;
+  ASSERT_OK_AND_ASSIGN(model::ModelConfig with_ids, TrainedModelConfig(cfg));
+  EXPECT_EQ(with_ids.obs_width, 98);
+  model::SableNet net_ids(with_ids);
+  EXPECT_EQ(net_ids->NumParameters(), 116582 + 32 * 65);
+
+  // The job-file default agrees (a job file without the key trains no ids).
+  ASSERT_OK_AND_ASSIGN(
+      TrainJobConfig parsed,
+      TrainJobConfigFromJson({{"env", "rware"}, {"out_dir", "/tmp/x"}}));
+  EXPECT_FALSE(parsed.with_agent_id);
 }
 
 }  // namespace

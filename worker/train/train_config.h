@@ -53,8 +53,13 @@ struct TrainJobConfig {
   // in from the family layout and Task::value_min/value_max by RunTraining.
   model::ModelConfig model;
   TrainConfig train;
-  std::string out_dir;        // checkpoints land here
-  bool with_agent_id = true;  // one-hot id of size N_max (og-marl)
+  std::string out_dir;  // checkpoints land here
+  // One-hot agent id of size N_max (every train and test task of the env)
+  // added to each observation (og-marl). Off by default, as the paper: its
+  // parameter count (116,582 at embed 64 on RWARE) fits no ids, and id
+  // columns of agents that never occur in training keep their random
+  // initial weights, an untrained input shift for most test agents.
+  bool with_agent_id = false;
   // Dataset selection and the paper's ablations, passed to the sampler:
   std::string quality = "all";  // all | low (first 2/3 of rollouts) | high
   int max_rollouts = 0;         // 0 = every rollout (dataset-size sweeps)
