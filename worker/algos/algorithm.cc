@@ -42,8 +42,19 @@ absl::StatusOr<LossBatch> MakeLossBatch(const data::Batch& batch,
         check("rewards", batch.rewards.size(), btn),
         check("terminated", batch.terminated.size(), b * t),
         check("truncated", batch.truncated.size(), b * t),
-        check("agent_mask", batch.agent_mask.size(), btn)}) {
+        check("agent_mask", batch.agent_mask.size(), btn),
+        check("task_index", batch.task_index.size(), b)}) {
     if (!s.ok()) return s;
+  }
+  int32_t max_task = 0;
+  for (int64_t s = 0; s < b; ++s) {
+    const int32_t k = batch.task_index[s];
+    if (k < 0 || k >= 1 << 16) {
+      return absl::InvalidArgumentError(absl::StrCat("batch: task_index ", k,
+                                                     " of sequence ", s,
+                                                     " is outside [0, 65536)"));
+    }
+    max_task = std::max(max_task, k);
   }
   for (size_t j = 0; j < btn; ++j) {
     const int32_t act = batch.actions[j];
@@ -79,6 +90,10 @@ absl::StatusOr<LossBatch> MakeLossBatch(const data::Batch& batch,
       copy(batch.terminated.data(), {b, t}, torch::kUInt8, torch::kFloat32);
   out.truncated =
       copy(batch.truncated.data(), {b, t}, torch::kUInt8, torch::kFloat32);
+  out.task_onehot = torch::one_hot(copy(batch.task_index.data(), {b},
+                                        torch::kInt32, torch::kInt64),
+                                   max_task + 1)
+                        .to(torch::kFloat32);
   // Shifted convention: step t starts an episode iff step t-1 ended one.
   auto ended = (out.terminated + out.truncated).clamp_max(1.0);
   out.resets = torch::cat(
@@ -168,6 +183,23 @@ torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
   auto soft = torch::softmax(logits, 0);
   auto n_valid = m.sum(0, /*keepdim=*/true);
   return torch::where(valid, n_valid * soft, torch::zeros_like(soft));
+}
+
+torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
+                                  const torch::Tensor& m,
+                                  const torch::Tensor& groups) {
+  // [K, B, ...]: group k's entries, the others invalid for it.
+  std::vector<int64_t> view = {groups.size(1), groups.size(0)};
+  for (int64_t d = 1; d < x.dim(); ++d) view.push_back(1);
+  auto in_group = groups.t().reshape(view).to(m.dtype());
+  auto mk = m.unsqueeze(0) * in_group;
+  auto valid = mk > 0;
+  auto logits = x.unsqueeze(0).expand_as(mk).masked_fill(
+      valid.logical_not(), -std::numeric_limits<float>::infinity());
+  auto soft = torch::softmax(logits, 1);
+  auto n_valid = mk.sum(1, /*keepdim=*/true);
+  // Each sequence is valid in at most one group: the sum picks its own.
+  return torch::where(valid, n_valid * soft, torch::zeros_like(soft)).sum(0);
 }
 
 torch::Tensor TdMask(const LossBatch& batch) {

@@ -13,7 +13,8 @@
 // next-step token are real agents and whose step was not truncated (a
 // truncated step's next state is not in the data, so it neither bootstraps
 // into the next episode nor is treated as terminal); policy / BC / CQL terms
-// average over real-agent tokens; ICQ batch softmaxes give invalid entries
+// average over real-agent tokens; ICQ batch softmaxes run over the sequences
+// of one task at a time (LossBatch::task_onehot), give invalid entries
 // weight 0 and rescale to n_valid * softmax.
 //
 // Algorithms are stateless apart from their config; not thread-safe only in
@@ -46,6 +47,10 @@ struct LossBatch {
   torch::Tensor terminated;  // [B, T] float, raw: step t ended the episode
   torch::Tensor truncated;   // [B, T] float, raw: step t hit the time limit
   torch::Tensor resets;      // [B, T] float, shifted: step t starts an episode
+  // [B, K] float one-hot of each sequence's task (K = largest task index + 1).
+  // Not a network input (the paper feeds no task ids); it groups the ICQ
+  // softmaxes and the per-task means of the losses.
+  torch::Tensor task_onehot;
 
   model::SableInputs inputs() const {
     return {obs, actions, legal, agent_mask, resets};
@@ -110,6 +115,13 @@ torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m);
 // every other index, invalid entries (m = 0) excluded and weighted 0.
 torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
                                   const torch::Tensor& m);
+// The same within each group of sequences: `groups` [B, K] one-hot (a
+// sequence's task), so sequence b is weighted n_valid_k(pos) * softmax over
+// the valid sequences of its own task k only. Tasks with larger value or
+// advantage scales then cannot take the weight of the others.
+torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
+                                  const torch::Tensor& m,
+                                  const torch::Tensor& groups);
 
 // Mask of critic positions t < T-1: [B, T-1, N] (see header comment).
 torch::Tensor TdMask(const LossBatch& batch);

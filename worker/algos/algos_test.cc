@@ -84,6 +84,31 @@ TEST(IcqWeightsTest, HandCase) {
   EXPECT_EQ(w0.abs().sum().item<double>(), 0.0);
 }
 
+// Per-task softmax: a group's weights depend only on its own entries and
+// have mean 1 over its valid entries.
+TEST(IcqWeightsTest, PerTaskGroupsDoNotCompete) {
+  auto x = torch::tensor({0.0, std::log(3.0), 100.0, 7.0}, torch::kFloat64)
+               .view({4, 1});
+  auto m = torch::ones({4, 1}, torch::kFloat64);
+  auto groups =
+      torch::tensor({1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 1.0}, torch::kFloat64)
+          .view({4, 2});
+  auto w = BatchSoftmaxWeights(x, m, groups);
+  EXPECT_NEAR(w[0][0].item<double>(), 0.5, 1e-12);  // task 0: 2 softmax(0, ln3)
+  EXPECT_NEAR(w[1][0].item<double>(), 1.5, 1e-12);
+  const double e = std::exp(-93.0);
+  EXPECT_NEAR(w[2][0].item<double>(), 2.0 / (1 + e), 1e-12);
+  EXPECT_NEAR(w[3][0].item<double>(), 2.0 * e / (1 + e), 1e-12);
+  // One group equals the plain batch softmax; invalid entries stay 0.
+  auto m2 = torch::tensor({1.0, 1.0, 0.0, 1.0}, torch::kFloat64).view({4, 1});
+  auto one = torch::ones({4, 1}, torch::kFloat64);
+  EXPECT_TRUE(torch::allclose(BatchSoftmaxWeights(x, m2, one),
+                              BatchSoftmaxWeights(x, m2)));
+  auto w2 = BatchSoftmaxWeights(x, m2, groups);
+  EXPECT_EQ(w2[2][0].item<double>(), 0.0);
+  EXPECT_NEAR(w2[3][0].item<double>(), 1.0, 1e-12);  // alone in its task
+}
+
 ModelConfig TinyConfig(QHeadKind q) {
   ModelConfig c;
   c.obs_width = 3;
@@ -217,6 +242,29 @@ TEST(OryxTest, HandCase) {
   EXPECT_NEAR(g[1].item<double>(), -0.25 * (u1 - u0), 1e-5);
 }
 
+// The sequences of `batch` listed in `keep`, in that order.
+data::Batch SelectSequences(const data::Batch& in,
+                            const std::vector<int>& keep) {
+  data::Batch out;
+  const int t = in.seq_len, n = in.num_agents, o = in.obs_width,
+            a = in.num_actions;
+  out.Resize(static_cast<int>(keep.size()), t, n, o, a);
+  const size_t tn = static_cast<size_t>(t) * n;
+  for (size_t r = 0; r < keep.size(); ++r) {
+    const size_t s = keep[r];
+    std::copy_n(&in.obs[s * tn * o], tn * o, &out.obs[r * tn * o]);
+    std::copy_n(&in.legal[s * tn * a], tn * a, &out.legal[r * tn * a]);
+    std::copy_n(&in.actions[s * tn], tn, &out.actions[r * tn]);
+    std::copy_n(&in.rewards[s * tn], tn, &out.rewards[r * tn]);
+    std::copy_n(&in.agent_mask[s * tn], tn, &out.agent_mask[r * tn]);
+    std::copy_n(&in.terminated[s * t], t, &out.terminated[r * t]);
+    std::copy_n(&in.truncated[s * t], t, &out.truncated[r * t]);
+    out.task_index[r] = in.task_index[s];
+    out.num_valid_agents[r] = in.num_valid_agents[s];
+  }
+  return out;
+}
+
 // Random full batch helper for invariance tests.
 data::Batch RandomBatch(int b, int t, int n, int real, int o, int a,
                         uint64_t seed) {
@@ -335,6 +383,53 @@ TEST_P(AllAlgorithmsTest, InvariantToSequenceOrder) {
     std::copy_n(&batch.truncated[s * pt], pt, &rev.truncated[r * pt]);
   }
   EXPECT_NEAR(LossOf(batch, mc), LossOf(rev, mc), 1e-5);
+}
+
+// MT Oryx's ICQ softmaxes run within each task: on a batch of two tasks of
+// equal size, the loss is the mean of the losses of each task's sequences
+// alone, even when one task's Q values (hence advantages) are on a much
+// larger scale. A softmax over the whole batch gives that task most of the
+// policy weight and breaks the equality.
+TEST(OryxTest, IcqSoftmaxIsPerTask) {
+  ModelConfig mc = TinyConfig(QHeadKind::kScalar);
+  mc.obs_width = 5;
+  mc.num_actions = 4;
+  SableNet online(mc), target(mc);
+  online->Initialize(11);
+  target->Initialize(12);
+  {
+    // Large, input-dependent Q values: advantages of order 1-10, so the
+    // softmax over adv / 0.1 is far from uniform.
+    torch::NoGradGuard g;
+    online->q_head->out->weight.mul_(2000);
+    target->q_head->out->weight.mul_(2000);
+  }
+  AlgoConfig ac;
+  ASSERT_OK_AND_ASSIGN(auto algo, MakeAlgorithm(ac, mc));
+  data::Batch batch = RandomBatch(8, 4, 3, 3, mc.obs_width, mc.num_actions, 9);
+  for (int s = 0; s < 8; ++s) batch.task_index[s] = s % 2;
+  // Equal critic counts in both tasks (a truncated step leaves the TD term),
+  // so how tasks are weighted in the means does not matter here.
+  std::fill(batch.truncated.begin(), batch.truncated.end(), 0);
+  // Task 1's observations on another scale: other Q values, other advantages.
+  const size_t per = batch.obs.size() / 8;
+  for (int s = 1; s < 8; s += 2) {
+    for (size_t k = 0; k < per; ++k) batch.obs[s * per + k] *= 6.f;
+  }
+  auto loss = [&](const data::Batch& b) {
+    auto lb = MakeLossBatch(b, torch::kCPU);
+    EXPECT_TRUE(lb.ok()) << lb.status();
+    torch::NoGradGuard g;
+    LossResult r = algo->Loss(*online, target.get(), *lb);
+    return std::make_pair(r.loss.item<double>(), Metric(r, "policy_loss"));
+  };
+  const auto mixed = loss(batch);
+  const auto t0 = loss(SelectSequences(batch, {0, 2, 4, 6}));
+  const auto t1 = loss(SelectSequences(batch, {1, 3, 5, 7}));
+  EXPECT_NEAR(mixed.second, 0.5 * (t0.second + t1.second),
+              1e-4 * std::max(1.0, std::abs(mixed.second)));
+  EXPECT_NEAR(mixed.first, 0.5 * (t0.first + t1.first),
+              1e-4 * std::max(1.0, std::abs(mixed.first)));
 }
 
 INSTANTIATE_TEST_SUITE_P(Algorithms, AllAlgorithmsTest,

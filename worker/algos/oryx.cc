@@ -35,9 +35,11 @@ class Oryx : public Algorithm {
     torch::Tensor y, td_mask, value_w;
     {
       torch::NoGradGuard no_grad;
-      // 2. ICQ value weights on the target side, batch softmax per position.
+      // 2. ICQ value weights on the target side: softmax per position over
+      //    the sequences of the same task (tasks do not compete for weight).
       auto tq = target_q.gather(-1, a).squeeze(-1);
-      value_w = BatchSoftmaxWeights(tq / config_.value_temperature, m);
+      value_w = BatchSoftmaxWeights(tq / config_.value_temperature, m,
+                                    batch.task_onehot);
       // 3. Target: same slot, next step; (1 - terminated) stops bootstrapping
       //    at episode ends; truncated steps are masked out below.
       auto not_term = (1.0 - batch.terminated.slice(1, 0, t - 1)).unsqueeze(-1);
@@ -58,7 +60,8 @@ class Oryx : public Algorithm {
       auto pi = log_pi.exp();
       auto baseline = (pi * out.q).sum(-1);  // pi = 0 where q = sentinel
       adv = q_data - baseline;
-      policy_w = BatchSoftmaxWeights(adv / config_.policy_temperature, m);
+      policy_w = BatchSoftmaxWeights(adv / config_.policy_temperature, m,
+                                     batch.task_onehot);
     }
     auto policy = MaskedMean(-policy_w * log_pi_a, m);
     LossResult r;
