@@ -175,6 +175,19 @@ torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m) {
   return (x * m).sum() / m.sum().clamp_min(1.0);
 }
 
+torch::Tensor TaskMaskedMean(const torch::Tensor& x, const torch::Tensor& m,
+                             const torch::Tensor& groups) {
+  const int64_t b = x.size(0);
+  auto g = groups.to(x.dtype());
+  auto per_seq_sum = (x * m).reshape({b, -1}).sum(1);  // [B]
+  auto per_seq_n = m.to(x.dtype()).reshape({b, -1}).sum(1);
+  auto task_sum = torch::matmul(per_seq_sum, g);  // [K]
+  auto task_n = torch::matmul(per_seq_n, g);
+  auto present = (task_n > 0).to(x.dtype());
+  auto per_task = task_sum / task_n.clamp_min(1.0);
+  return (per_task * present).sum() / present.sum().clamp_min(1.0);
+}
+
 torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,
                                   const torch::Tensor& m) {
   auto valid = m > 0;

@@ -13,9 +13,10 @@
 // next-step token are real agents and whose step was not truncated (a
 // truncated step's next state is not in the data, so it neither bootstraps
 // into the next episode nor is treated as terminal); policy / BC / CQL terms
-// average over real-agent tokens; ICQ batch softmaxes run over the sequences
-// of one task at a time (LossBatch::task_onehot), give invalid entries
-// weight 0 and rescale to n_valid * softmax.
+// average over real-agent tokens. Every loss term is averaged within each
+// task first, then over tasks (TaskMaskedMean); ICQ batch softmaxes run over
+// the sequences of one task at a time (LossBatch::task_onehot), give invalid
+// entries weight 0 and rescale to n_valid * softmax.
 //
 // Algorithms are stateless apart from their config; not thread-safe only in
 // that LibTorch modules passed in are not.
@@ -110,6 +111,14 @@ std::unique_ptr<Algorithm> MakeBc(const AlgoConfig& config,
 
 // sum(x * m) / max(sum(m), 1).
 torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m);
+
+// The paper's multi-task objective, (1/M) sum over tasks of each task's
+// loss: the masked mean of x within each task (`groups` [B, K] one-hot of
+// the sequences' tasks, x and m [B, ...]), then the plain mean over the
+// tasks that have at least one valid entry. One mean over all tokens would
+// weigh an 8-agent task 4x a 2-agent one.
+torch::Tensor TaskMaskedMean(const torch::Tensor& x, const torch::Tensor& m,
+                             const torch::Tensor& groups);
 
 // ICQ weights: n_valid(pos) * softmax over the batch axis (dim 0) of x at
 // every other index, invalid entries (m = 0) excluded and weighted 0.

@@ -432,6 +432,48 @@ TEST(OryxTest, IcqSoftmaxIsPerTask) {
               1e-4 * std::max(1.0, std::abs(mixed.first)));
 }
 
+// Each task weighs the same, whatever its number of agents: on a batch of a
+// 1-agent task and a 4-agent task (padded to 4 slots), the loss is the mean
+// of the two tasks' losses, not a mean over all real tokens (which would
+// weigh the 4-agent task 4x). The 4-agent task has a single legal action,
+// so its policy and CQL terms are 0 and a token mean would be far off.
+TEST_P(AllAlgorithmsTest, TasksWeighEquallyWhateverTheirAgentCount) {
+  const ModelConfig mc = Model();
+  data::Batch one = RandomBatch(4, 4, 4, 1, mc.obs_width, mc.num_actions, 21);
+  data::Batch four = RandomBatch(4, 4, 4, 4, mc.obs_width, mc.num_actions, 22);
+  for (size_t j = 0; j < four.actions.size(); ++j) {
+    four.actions[j] = 0;
+    for (int x = 0; x < mc.num_actions; ++x) {
+      four.legal[j * mc.num_actions + x] = x == 0;
+    }
+  }
+  // Interleave: sequences 0, 2, 4, 6 of task 0 and 1, 3, 5, 7 of task 1.
+  data::Batch mixed;
+  mixed.Resize(8, 4, 4, mc.obs_width, mc.num_actions);
+  const size_t tn = 4 * 4, o = mc.obs_width, a = mc.num_actions;
+  for (int s = 0; s < 8; ++s) {
+    const data::Batch& src = s % 2 == 0 ? one : four;
+    const size_t k = s / 2;
+    std::copy_n(&src.obs[k * tn * o], tn * o, &mixed.obs[s * tn * o]);
+    std::copy_n(&src.legal[k * tn * a], tn * a, &mixed.legal[s * tn * a]);
+    std::copy_n(&src.actions[k * tn], tn, &mixed.actions[s * tn]);
+    std::copy_n(&src.rewards[k * tn], tn, &mixed.rewards[s * tn]);
+    std::copy_n(&src.agent_mask[k * tn], tn, &mixed.agent_mask[s * tn]);
+    std::copy_n(&src.terminated[k * 4], 4, &mixed.terminated[s * 4]);
+    std::copy_n(&src.truncated[k * 4], 4, &mixed.truncated[s * 4]);
+    mixed.task_index[s] = s % 2;
+    mixed.num_valid_agents[s] = src.num_valid_agents[k];
+  }
+  for (data::Batch* b : {&one, &four}) {
+    std::fill(b->task_index.begin(), b->task_index.end(), 0);
+  }
+  const double l_one = LossOf(one, mc), l_four = LossOf(four, mc);
+  const double l_mixed = LossOf(mixed, mc);
+  EXPECT_NEAR(l_mixed, 0.5 * (l_one + l_four),
+              1e-5 * std::max(1.0, std::abs(l_mixed)))
+      << "one-agent task " << l_one << ", four-agent task " << l_four;
+}
+
 INSTANTIATE_TEST_SUITE_P(Algorithms, AllAlgorithmsTest,
                          ::testing::Values(AlgorithmKind::kOryx,
                                            AlgorithmKind::kCql,

@@ -24,7 +24,8 @@ class Bc : public Algorithm {
     auto log_pi = torch::log_softmax(out.logits, -1);
     auto nll = -log_pi.gather(-1, a).squeeze(-1);
     LossResult r;
-    r.loss = MaskedMean(nll, m);
+    // Mean within each task, then over tasks (each task weighted equally).
+    r.loss = TaskMaskedMean(nll, m, batch.task_onehot);
     torch::NoGradGuard no_grad;
     auto correct = out.logits.argmax(-1).eq(batch.actions).to(m.dtype());
     r.metrics = {{"bc_loss", r.loss.detach()},

@@ -40,12 +40,14 @@ class Cql : public Algorithm {
           config_.gamma * not_term * next.slice(1, 1, t);
       td_mask = TdMask(batch);
     }
-    auto td =
-        MaskedMean(CriticLoss(out, q_data, y, batch.actions, model_), td_mask);
+    // Every term is a mean within each task, then over tasks.
+    const auto& tasks = batch.task_onehot;
+    auto td = TaskMaskedMean(CriticLoss(out, q_data, y, batch.actions, model_),
+                             td_mask, tasks);
     // Conservative term over legal actions (the mask sentinel drops out of
     // the logsumexp), averaged over real-agent tokens.
     auto gap = torch::logsumexp(out.q, -1) - q_data;
-    auto cql = MaskedMean(gap, m);
+    auto cql = TaskMaskedMean(gap, m, tasks);
     LossResult r;
     r.loss = td + config_.cql_alpha * cql;
     torch::NoGradGuard no_grad;

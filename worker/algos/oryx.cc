@@ -48,8 +48,10 @@ class Oryx : public Algorithm {
       td_mask = TdMask(batch);
     }
     // 4. Critic loss (HL-Gauss CE or 1/2 MSE) over valid positions.
-    auto critic =
-        MaskedMean(CriticLoss(out, q_data, y, batch.actions, model_), td_mask);
+    //    Every term is a mean within each task, then over tasks.
+    const auto& tasks = batch.task_onehot;
+    auto critic = TaskMaskedMean(
+        CriticLoss(out, q_data, y, batch.actions, model_), td_mask, tasks);
 
     // 5-7. Advantage with the COMA-style baseline, policy weights, policy loss.
     auto log_pi = torch::log_softmax(out.logits, -1);
@@ -63,7 +65,7 @@ class Oryx : public Algorithm {
       policy_w = BatchSoftmaxWeights(adv / config_.policy_temperature, m,
                                      batch.task_onehot);
     }
-    auto policy = MaskedMean(-policy_w * log_pi_a, m);
+    auto policy = TaskMaskedMean(-policy_w * log_pi_a, m, tasks);
     LossResult r;
     r.loss = config_.critic_coef * critic + policy;
     torch::NoGradGuard no_grad;
