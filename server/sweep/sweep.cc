@@ -92,7 +92,12 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
         {"shuffle_agents", VType::kBool, true},
         {"balanced_batching", VType::kBool, true},
         // Optional (no default, so files without it keep their job ids).
-        {"agent_id", VType::kBool, nullptr}}},
+        {"agent_id", VType::kBool, nullptr},
+        {"task_sampling",
+         VType::kString,
+         nullptr,
+         0,
+         {"balanced", "one_task", "proportional"}}}},
       {"eval",
        {{"episodes", VType::kInt, 320, 1},
         {"checkpoint", VType::kString, "best", 0, {"best", "latest"}},

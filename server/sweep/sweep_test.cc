@@ -328,6 +328,40 @@ TEST(SweepTest, IssueExampleAgainstTheTaskRegistry) {
   EXPECT_EQ(sweep.num_collect, 15);
 }
 
+// The batching mix and the agent-id switch are optional ablation keys: a file
+// without them has no such payload keys (its job ids do not change), and the
+// three mixes are an axis like any other.
+TEST(SweepTest, TaskSamplingAndAgentIdAblations) {
+  const std::string base = R"(name: mix
+env: lbf
+algorithms: oryx
+train_tasks: [8x8-2p-2f, 10x10-3p-3f]
+dataset: {rollouts: 10}
+)";
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep plain,
+                       ParseAndExpandSweep(base, "m.yaml", Catalog()));
+  EXPECT_FALSE(plain.cells[0].params["ablations"].contains("task_sampling"));
+  EXPECT_FALSE(plain.cells[0].params["ablations"].contains("agent_id"));
+  ASSERT_OK_AND_ASSIGN(
+      ExpandedSweep mixes,
+      ParseAndExpandSweep(base +
+                              "ablations: {task_sampling: [balanced, one_task, "
+                              "proportional], agent_id: true}\n",
+                          "m.yaml", Catalog()));
+  ASSERT_EQ(mixes.cells.size(), 3u);
+  std::set<std::string> seen;
+  for (const auto& cell : mixes.cells) {
+    seen.insert(cell.params["ablations"]["task_sampling"].get<std::string>());
+    EXPECT_EQ(cell.params["ablations"]["agent_id"], true);
+  }
+  EXPECT_EQ(seen.size(), 3u);
+  EXPECT_THAT(
+      ParseAndExpandSweep(base + "ablations: {task_sampling: mixed}\n",
+                          "m.yaml", Catalog())
+          .status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("task_sampling")));
+}
+
 TEST(DigestTest, KnownVectors) {
   EXPECT_EQ(Sha256Hex(""),
             "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");

@@ -99,6 +99,29 @@ std::vector<int> SelectRollouts(int num_rollouts, int max_rollouts,
 
 }  // namespace
 
+const char* TaskSamplingName(TaskSampling sampling) {
+  switch (sampling) {
+    case TaskSampling::kBalanced:
+      return "balanced";
+    case TaskSampling::kOneTask:
+      return "one_task";
+    case TaskSampling::kProportional:
+      return "proportional";
+  }
+  return "?";
+}
+
+absl::StatusOr<TaskSampling> ParseTaskSampling(const std::string& name) {
+  for (TaskSampling t : {TaskSampling::kBalanced, TaskSampling::kOneTask,
+                         TaskSampling::kProportional}) {
+    if (name == TaskSamplingName(t)) return t;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown task sampling '", name,
+                   "'; expected balanced (the paper), one_task (its ablation: "
+                   "one task per update) or proportional"));
+}
+
 Sampler::Sampler() = default;
 
 Sampler::~Sampler() {
@@ -139,7 +162,8 @@ absl::StatusOr<std::unique_ptr<Sampler>> Sampler::Create(
     return bad("prefetch must be in [0, 64]");
   if (config.cache_bytes < 0) return bad("cache_bytes must be >= 0");
   const int M = static_cast<int>(dataset_dirs.size());
-  if (config.balance_tasks && config.batch_size < M) {
+  if (config.task_sampling == TaskSampling::kBalanced &&
+      config.batch_size < M) {
     return bad(absl::StrCat(
         "batch_size ", config.batch_size, " < ", M,
         " tasks: task-balanced batching needs at least one sequence per task; "
@@ -468,7 +492,14 @@ absl::Status Sampler::Fill(Batch* out) {
   // Tasks of the B slots.
   std::vector<int> slot_task(B);
   std::vector<int64_t> slot_start(B);
-  if (config_.balance_tasks) {
+  if (config_.task_sampling == TaskSampling::kOneTask) {
+    const int m = static_cast<int>(window_rng_.Below(static_cast<uint64_t>(M)));
+    for (int b = 0; b < B; ++b) {
+      slot_task[b] = m;
+      slot_start[b] = tasks_[m]->StartOf(static_cast<int64_t>(
+          window_rng_.Below(static_cast<uint64_t>(tasks_[m]->num_windows))));
+    }
+  } else if (config_.task_sampling == TaskSampling::kBalanced) {
     const int q = B / M, r = B - q * M;
     std::vector<int> count(M, q);
     for (int k = 0; k < r; ++k) ++count[(remainder_counter_ + k) % M];

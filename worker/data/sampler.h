@@ -5,11 +5,16 @@
 // and writes them, padded to one layout (envs/core/family_layout.h), into a
 // worker/data/batch.h Batch. Implements models spec §6:
 //
-//  * task-balanced batching (§6.5): with M tasks each batch takes
-//    q = floor(B/M) windows from every task; the remainder r = B - qM goes to
-//    tasks (c + k) mod M, k < r, then c <- (c + r) mod M. Sequences are laid
-//    out grouped by task, in task order. Off (ablation): each window is drawn
-//    uniformly over all windows of all tasks (dataset-size proportional).
+//  * how a batch mixes the tasks (TaskSampling):
+//    - kBalanced (the paper's method): with M tasks each batch takes
+//      q = floor(B/M) windows from every task; the remainder r = B - qM goes
+//      to tasks (c + k) mod M, k < r, then c <- (c + r) mod M. Sequences are
+//      laid out grouped by task, in task order.
+//    - kOneTask (the paper's ablation): each update draws one task uniformly
+//      and fills the whole batch from it.
+//    - kProportional: each window is drawn uniformly over all windows of all
+//      tasks (dataset-size proportional mix; neither the paper's method nor
+//      its ablation, kept for comparison).
 //  * windows: start uniform with replacement in [a, b - T] of each selected
 //    segment of rows (a segment = consecutive selected rollouts), so windows
 //    may cross episode boundaries (the dones mark them) but never leave the
@@ -61,13 +66,18 @@
 
 namespace mtmarl::data {
 
+enum class TaskSampling { kBalanced, kOneTask, kProportional };
+// "balanced" | "one_task" | "proportional".
+const char* TaskSamplingName(TaskSampling sampling);
+absl::StatusOr<TaskSampling> ParseTaskSampling(const std::string& name);
+
 struct SamplerConfig {
   int batch_size = 480;  // B (paper)
   int seq_len = 20;      // T (paper: sample_sequence_length)
   uint64_t seed = 0;
 
   // Ablation switches (all on = the paper's multi-task method).
-  bool balance_tasks = true;   // §6.5 quotas; false = size-proportional
+  TaskSampling task_sampling = TaskSampling::kBalanced;
   bool mask_padding = true;    // false: agent_mask = 1 on padded slots too
   bool shuffle_agents = true;  // §6.2 random agent order per update
   bool pads_last = false;      // permute real agents only; pads stay last

@@ -120,7 +120,7 @@ TEST_F(SamplerTest, TaskBalancedCountsFollowTheQuotaAndRotation) {
 
 TEST_F(SamplerTest, ProportionalSamplingWhenBalancingIsOff) {
   SamplerConfig c = Config();
-  c.balance_tasks = false;
+  c.task_sampling = TaskSampling::kProportional;
   c.batch_size = 200;
   ASSERT_OK_AND_ASSIGN(auto s, Sampler::Create(c, Dirs({"toy/a", "toy/c"})));
   const double w0 = static_cast<double>(s->num_windows(0));
@@ -134,6 +134,35 @@ TEST_F(SamplerTest, ProportionalSamplingWhenBalancingIsOff) {
   }
   const double sd = std::sqrt(share * (1 - share) / total);
   EXPECT_NEAR(static_cast<double>(n0) / total, share, 4 * sd);
+}
+
+// The paper's batching ablation: every update draws one task uniformly and
+// fills the whole batch from it.
+TEST_F(SamplerTest, OneTaskPerUpdateFillsTheBatchFromOneUniformTask) {
+  SamplerConfig c = Config();
+  c.task_sampling = TaskSampling::kOneTask;
+  c.batch_size = 3;  // fewer sequences than tasks is fine: one task a batch
+  ASSERT_OK_AND_ASSIGN(
+      auto s, Sampler::Create(c, Dirs({"toy/a", "toy/b", "toy/c", "toy/d"})));
+  Batch batch;
+  std::vector<int> updates_of(4, 0);
+  const int kUpdates = 400;
+  for (int u = 0; u < kUpdates; ++u) {
+    ASSERT_OK(s->Next(&batch));
+    const int m = batch.task_index[0];
+    for (int b = 0; b < batch.batch_size; ++b) {
+      ASSERT_EQ(batch.task_index[b], m) << "update " << u;
+      EXPECT_EQ(batch.num_valid_agents[b], s->task(m).spec.num_agents);
+    }
+    ++updates_of[m];
+  }
+  // Uniform over tasks (not over windows): 100 each, binomial sd ~8.7.
+  for (int m = 0; m < 4; ++m) EXPECT_NEAR(updates_of[m], 100, 35) << m;
+  EXPECT_STREQ(TaskSamplingName(TaskSampling::kOneTask), "one_task");
+  EXPECT_OK(ParseTaskSampling("proportional").status());
+  EXPECT_THAT(
+      ParseTaskSampling("mixed").status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("one_task")));
 }
 
 // Reads the native rows of a window straight from the dataset.
@@ -462,7 +491,8 @@ TEST_F(SamplerTest, BadInputIsAClearError) {
       Sampler::Create(small, Dirs({"toy/a", "toy/b", "toy/c"})).status(),
       StatusIs(absl::StatusCode::kInvalidArgument,
                HasSubstr("batch_size 2 < 3 tasks")));
-  small.balance_tasks = false;  // without quotas a small batch is fine
+  small.task_sampling =
+      TaskSampling::kProportional;  // without quotas a small batch is fine
   EXPECT_OK(Sampler::Create(small, Dirs({"toy/a", "toy/b", "toy/c"})).status());
   EXPECT_THAT(ParseQualityFilter("medium").status(),
               StatusIs(absl::StatusCode::kInvalidArgument,

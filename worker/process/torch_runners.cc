@@ -125,7 +125,11 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   j["train"]["torch_threads"] = std::max(1, ctx.threads());
   // Dataset subset and the paper's ablations go to the sampler.
   j["quality"] = p.value("dataset", json::object()).value("quality", "all");
-  j["balance_tasks"] = ab.value("balanced_batching", true);
+  // balanced_batching: false is the paper's ablation (one task per update);
+  // task_sampling names any of the three mixes and wins when given.
+  j["task_sampling"] =
+      ab.value("balanced_batching", true) ? "balanced" : "one_task";
+  if (ab.contains("task_sampling")) j["task_sampling"] = ab["task_sampling"];
   // Agent-id one-hot: off unless the sweep asks (the paper feeds no ids).
   if (ab.contains("agent_id")) j["with_agent_id"] = ab["agent_id"];
   // Datasets: one input per train task.

@@ -166,7 +166,8 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
     sc.layout_scope = data::SamplerConfig::LayoutScope::kFamily;
     ASSIGN_OR_RETURN(sc.quality, data::ParseQualityFilter(config.quality));
     sc.max_rollouts = config.max_rollouts;
-    sc.balance_tasks = config.balance_tasks;
+    ASSIGN_OR_RETURN(sc.task_sampling,
+                     data::ParseTaskSampling(config.task_sampling));
     sc.mask_padding = config.mask_padding;
     ASSIGN_OR_RETURN(auto sampler,
                      data::Sampler::Create(sc, config.dataset_dirs));

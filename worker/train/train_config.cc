@@ -148,11 +148,11 @@ absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
 
 absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
   static const std::set<std::string> kKeys = {
-      "env",         "train_tasks",   "dataset_dirs",
-      "algorithm",   "model",         "train",
-      "out_dir",     "with_agent_id", "reference_returns",
-      "quality",     "max_rollouts",  "balance_tasks",
-      "mask_padding"};
+      "env",          "train_tasks",   "dataset_dirs",
+      "algorithm",    "model",         "train",
+      "out_dir",      "with_agent_id", "reference_returns",
+      "quality",      "max_rollouts",  "balance_tasks",
+      "mask_padding", "task_sampling"};
   if (auto s = CheckKeys(j, kKeys, "job config"); !s.ok()) return s;
   TrainJobConfig c;
   try {
@@ -180,7 +180,26 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
       return absl::InvalidArgumentError(
           "job config: 'max_rollouts' must be >= 0");
     }
-    c.balance_tasks = j.value("balance_tasks", c.balance_tasks);
+    if (j.contains("balance_tasks")) {
+      c.task_sampling =
+          j.at("balance_tasks").get<bool>() ? "balanced" : "one_task";
+    }
+    if (j.contains("task_sampling")) {
+      const std::string ts = j.at("task_sampling").get<std::string>();
+      if (j.contains("balance_tasks") && ts != c.task_sampling) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "job config: 'balance_tasks' (", c.task_sampling,
+            ") and 'task_sampling' (", ts, ") disagree; give one of them"));
+      }
+      c.task_sampling = ts;
+    }
+    if (c.task_sampling != "balanced" && c.task_sampling != "one_task" &&
+        c.task_sampling != "proportional") {
+      return absl::InvalidArgumentError(
+          "job config: 'task_sampling' must be balanced, one_task or "
+          "proportional, got '" +
+          c.task_sampling + "'");
+    }
     c.mask_padding = j.value("mask_padding", c.mask_padding);
     if (j.contains("reference_returns")) {
       c.reference_returns =
@@ -241,7 +260,7 @@ nlohmann::json TrainJobConfigToJson(const TrainJobConfig& c) {
                         {"with_agent_id", c.with_agent_id},
                         {"quality", c.quality},
                         {"max_rollouts", c.max_rollouts},
-                        {"balance_tasks", c.balance_tasks},
+                        {"task_sampling", c.task_sampling},
                         {"mask_padding", c.mask_padding},
                         {"reference_returns", c.reference_returns}};
 }

@@ -63,8 +63,12 @@ struct TrainJobConfig {
   // Dataset selection and the paper's ablations, passed to the sampler:
   std::string quality = "all";  // all | low (first 2/3 of rollouts) | high
   int max_rollouts = 0;         // 0 = every rollout (dataset-size sweeps)
-  bool balance_tasks = true;    // false: the task-balanced batching ablation
-  bool mask_padding = true;     // false: the masking ablation
+  // How batches mix the tasks: "balanced" (the paper: floor(B/M) sequences
+  // of every task per update), "one_task" (the paper's ablation: one task per
+  // update fills the batch) or "proportional" (dataset-size mix). The legacy
+  // key `balance_tasks: false` means the paper's ablation, "one_task".
+  std::string task_sampling = "balanced";
+  bool mask_padding = true;  // false: the masking ablation
   // Reference returns for normalised scores (per task name); optional.
   std::map<std::string, double> reference_returns;
 };

@@ -277,7 +277,7 @@ TEST(TrainerTest, BadConfigsAreRejected) {
   EXPECT_EQ(round.train_tasks, cfg.train_tasks);
   // Dataset subset and ablation switches for the sampler round-trip too.
   EXPECT_EQ(cfg.quality, "all");
-  EXPECT_TRUE(cfg.balance_tasks);
+  EXPECT_EQ(cfg.task_sampling, "balanced");
   auto ablated = YamlToJson(
       "env: lbf\nout_dir: /tmp/x\nquality: high\nbalance_tasks: false\n"
       "mask_padding: false\nmax_rollouts: 6\n");
@@ -286,9 +286,20 @@ TEST(TrainerTest, BadConfigsAreRejected) {
   ASSERT_OK_AND_ASSIGN(TrainJobConfig abl2,
                        TrainJobConfigFromJson(TrainJobConfigToJson(abl)));
   EXPECT_EQ(abl2.quality, "high");
-  EXPECT_FALSE(abl2.balance_tasks);
+  // The batching ablation is the paper's: one task per update.
+  EXPECT_EQ(abl2.task_sampling, "one_task");
   EXPECT_FALSE(abl2.mask_padding);
   EXPECT_EQ(abl2.max_rollouts, 6);
+  auto prop =
+      YamlToJson("env: lbf\nout_dir: /tmp/x\ntask_sampling: proportional\n");
+  ASSERT_OK_AND_ASSIGN(TrainJobConfig p, TrainJobConfigFromJson(*prop));
+  EXPECT_EQ(p.task_sampling, "proportional");
+  auto clash = YamlToJson(
+      "env: lbf\nout_dir: /tmp/x\nbalance_tasks: true\n"
+      "task_sampling: one_task\n");
+  EXPECT_THAT(
+      TrainJobConfigFromJson(*clash).status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("disagree")));
   auto bad_quality = YamlToJson("env: lbf\nout_dir: /tmp/x\nquality: superb\n");
   EXPECT_THAT(
       TrainJobConfigFromJson(*bad_quality).status(),
