@@ -307,6 +307,33 @@ absl::StatusOr<std::vector<v1::Job>> WaitForSweep(Cli& cli,
 
 // ------------------------------------------------------------------ commands
 
+// The dry run's dataset table: per collect job, the episodes and transitions
+// the datasets will hold (expanded here from the same text the coordinator
+// validated; the coordinator does not return payloads).
+void PrintDatasetPlan(Cli& cli, const std::string& text,
+                      const std::string& file) {
+  auto catalog = sweep::RegistryTaskCatalog();
+  if (!catalog.ok()) return;
+  auto expanded = sweep::ParseAndExpandSweep(text, file, **catalog);
+  if (!expanded.ok()) return;
+  Table t;
+  t.columns = {"dataset",       "rollouts", "episodes/rollout",
+               "steps/rollout", "episodes", "transitions (est.)"};
+  for (const sweep::DatasetPlan& d :
+       sweep::PlanDatasets(*expanded, **catalog)) {
+    t.AddRow({d.task, d.rollouts, d.episodes_per_rollout,
+              d.steps_per_rollout > 0 ? json(d.steps_per_rollout) : json("-"),
+              d.episodes > 0 ? json(d.episodes)
+                             : json(">= " + std::to_string(d.rollouts)),
+              (d.transitions_upper_bound ? "<= " : ">= ") +
+                  std::to_string(d.transitions)});
+  }
+  std::cout << "\n";
+  cli.Print(t);
+  std::cerr << "transitions: '<=' = episodes x the task's time limit (an "
+               "upper bound); '>=' = rollouts x the step budget\n";
+}
+
 absl::Status CmdSubmit(Cli& cli, const std::string& file, bool dry_run,
                        bool wait, const std::string& request_id, bool extend,
                        const std::string& scale) {
@@ -377,6 +404,7 @@ absl::Status CmdSubmit(Cli& cli, const std::string& file, bool dry_run,
       std::cerr << fmt::format("({} of {} cells listed)\n", resp.cells_size(),
                                resp.num_cells());
     }
+    if (dry_run) PrintDatasetPlan(cli, *text, file);
   }
   if (wait && !dry_run) {
     auto jobs = WaitForSweep(cli, resp.sweep_id(), true);

@@ -9,7 +9,8 @@ seeds: [0, 1, 2]
 train_tasks:
   pool: [12x12x4a, 15x15x3a, 18x18x4a, 21x21x5a, 24x24x6a, 27x27x7a, 30x30x10a, 33x33x11a, 36x36x12a, 39x39x13a]
   counts: [1, 10]
-dataset: {rollouts: 122, quality: all}
+dataset: {rollouts: 50, quality: all}   # 50 checkpoints of the learner (paper)
+collect: {episodes_per_rollout: 160, steps_per_rollout: 204800}   # 160 x 1,280 steps per checkpoint: 10.24 M transitions per task
 model: {embed_dim: 512, heads: 4, blocks: 1}
 train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
 eval: {episodes: 320, checkpoint: best, on: [train, test]}
@@ -23,5 +24,6 @@ scales:
     train.eval_episodes: 8
     model.embed_dim: 32
     collect.episodes_per_rollout: 8
+    collect.steps_per_rollout: 0
     dataset.rollouts: 12
     eval.episodes: 64

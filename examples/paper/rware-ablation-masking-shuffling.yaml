@@ -10,6 +10,7 @@ train_tasks:
   pool: [tiny-2ag, tiny-4ag, tiny-8ag, small-2ag, small-4ag, medium-2ag, medium-8ag, xlarge-8ag]
   counts: [8]
 dataset: {rollouts: 122, quality: all}
+collect: {episodes_per_rollout: 128}   # one evaluation: 122 rollouts = 15,616 episodes per task (paper table)
 model: {embed_dim: 512, heads: 4, blocks: 1}
 train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
 eval: {episodes: 320, checkpoint: best, on: [train, test]}

@@ -11,6 +11,7 @@ train_tasks:
   counts: [1, 2, 3, 4, 5, 6, 7, 8]
 # test_tasks: the paper's test split (default)
 dataset: {rollouts: 122, quality: all}
+collect: {episodes_per_rollout: 128}   # one evaluation: 122 rollouts = 15,616 episodes per task (paper table)
 model: {embed_dim: 512, heads: 4, blocks: 1}
 train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
 eval: {episodes: 320, checkpoint: best, on: [train, test]}

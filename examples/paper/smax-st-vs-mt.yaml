@@ -10,6 +10,7 @@ train_tasks:
   pool: [3m, 6m, 5m_vs_6m, 10m, 7m_vs_8m]
   counts: [1, 5]
 dataset: {rollouts: 122, quality: all}
+collect: {episodes_per_rollout: 128, steps_per_rollout: 405738}   # 122 x 405,738 = 49.5 M transitions per task (paper)
 model: {embed_dim: 512, heads: 4, blocks: 1}
 train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
 eval: {episodes: 320, checkpoint: best, on: [train, test]}
@@ -23,5 +24,6 @@ scales:
     train.eval_episodes: 8
     model.embed_dim: 32
     collect.episodes_per_rollout: 8
+    collect.steps_per_rollout: 0
     dataset.rollouts: 12
     eval.episodes: 64

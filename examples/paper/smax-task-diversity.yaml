@@ -11,6 +11,7 @@ train_tasks:
   counts: [1, 2, 3, 4, 5]
 # test_tasks: the paper's test split (default)
 dataset: {rollouts: 122, quality: all}
+collect: {episodes_per_rollout: 128, steps_per_rollout: 405738}   # 122 x 405,738 = 49.5 M transitions per task (paper)
 model: {embed_dim: 512, heads: 4, blocks: 1}
 train: {updates: 60000, batch_size: 480, seq_len: 20, eval_every: 100, eval_episodes: 32}
 eval: {episodes: 320, checkpoint: best, on: [train, test]}
@@ -25,5 +26,6 @@ scales:
     train.eval_episodes: 8
     model.embed_dim: 32
     collect.episodes_per_rollout: 8
+    collect.steps_per_rollout: 0
     dataset.rollouts: 12
     eval.episodes: 64

@@ -12,7 +12,8 @@ absl::StatusOr<const TaskCatalog*> RegistryTaskCatalog() {
       for (const auto& [feature, value] : task.descriptor) {
         descriptor.push_back(value);
       }
-      tasks.push_back({task.name, envs::SplitName(task.split), descriptor});
+      tasks.push_back({task.name, envs::SplitName(task.split), descriptor,
+                       task.spec.time_limit});
     }
     return new StaticTaskCatalog(std::move(tasks));
   }();

@@ -26,6 +26,33 @@ const char* JobKindName(JobKind kind) {
   return "unknown";
 }
 
+std::vector<DatasetPlan> PlanDatasets(const ExpandedSweep& sweep,
+                                      const TaskCatalog& catalog) {
+  std::vector<DatasetPlan> out;
+  for (const ExpandedJob& job : sweep.jobs) {
+    if (job.kind != JobKind::kCollect) continue;
+    const nlohmann::json& p = job.payload;
+    const nlohmann::json collect = p.value("collect", nlohmann::json::object());
+    DatasetPlan d;
+    d.job_id = job.id;
+    d.task = p.value("task", "");
+    d.rollouts =
+        p.value("dataset", nlohmann::json::object()).value("rollouts", 0);
+    d.episodes_per_rollout = collect.value("episodes_per_rollout", 128);
+    d.steps_per_rollout = collect.value("steps_per_rollout", int64_t{0});
+    if (d.steps_per_rollout > 0) {
+      d.transitions = d.rollouts * d.steps_per_rollout;
+    } else {
+      d.episodes = static_cast<int64_t>(d.rollouts) * d.episodes_per_rollout;
+      const CatalogTask* t = catalog.Find(d.task);
+      d.transitions = t != nullptr ? d.episodes * t->time_limit : 0;
+      d.transitions_upper_bound = true;
+    }
+    out.push_back(std::move(d));
+  }
+  return out;
+}
+
 std::string SweepIdForName(const std::string& name) {
   return "sw-" + ShortHash(name, 12);
 }
@@ -65,7 +92,10 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
        {{"rollouts", VType::kInt, nullptr, 1, {}, true},
         {"quality", VType::kString, "all", 0, {"all", "low", "high"}}}},
       {"collect",
-       {{"episodes_per_rollout", VType::kInt, 1, 1},
+       {{"episodes_per_rollout", VType::kInt, 128, 1},
+        // Optional step budget per rollout (0 = off); no default, so files
+        // without it keep their job ids.
+        {"steps_per_rollout", VType::kInt, nullptr, 0},
         {"seed", VType::kInt, 0, 0}}},
       {"model",
        {{"embed_dim", VType::kInt, 512, 1},
@@ -91,7 +121,7 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
        {{"hl_gauss", VType::kBool, true},
         {"shuffle_agents", VType::kBool, true},
         {"balanced_batching", VType::kBool, true},
-        // Optional (no default, so files without it keep their job ids).
+        // Optional (no default, so files without them keep their job ids).
         {"agent_id", VType::kBool, nullptr},
         {"task_sampling",
          VType::kString,

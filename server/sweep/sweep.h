@@ -92,6 +92,26 @@ absl::StatusOr<std::string> ApplySweepScale(const std::string& yaml_text,
                                             const std::string& scale,
                                             const std::string& file_name);
 
+// What one collect job of an expanded sweep records (per task); the dry run
+// of `mtctl submit` prints it.
+struct DatasetPlan {
+  std::string job_id;
+  std::string task;
+  int rollouts = 0;
+  int episodes_per_rollout = 0;
+  int64_t steps_per_rollout = 0;  // 0 = no step budget
+  // Without a step budget: exactly rollouts * episodes_per_rollout. With one
+  // the count is decided while collecting: 0 here.
+  int64_t episodes = 0;
+  // With a step budget: rollouts * steps_per_rollout, a lower bound (each
+  // rollout overshoots by less than one episode). Without one: the upper
+  // bound episodes * time limit (0 when the catalog has no time limit).
+  int64_t transitions = 0;
+  bool transitions_upper_bound = false;
+};
+std::vector<DatasetPlan> PlanDatasets(const ExpandedSweep& sweep,
+                                      const TaskCatalog& catalog);
+
 // The sweep id for a sweep name.
 std::string SweepIdForName(const std::string& name);
 

@@ -144,5 +144,61 @@ TEST(SweepScaleTest, PaperSweepFilesParseAtBothScales) {
   EXPECT_GE(files, 15);
 }
 
+// At paper scale every paper file's datasets have the paper's sizes per task:
+// RWARE 122 / 244 / 610 rollouts x 128 = 15,616 / 31,232 / 78,080 episodes;
+// Connector 50 x 160 x 1,280 = 10.24 M transitions; SMAX ~49.5 M; LBF
+// ~3.99 M (the paper's dataset tables).
+TEST(SweepScaleTest, PaperFilesAtPaperScaleHaveThePapersDatasetSizes) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  int files = 0;
+  for (const auto& entry :
+       std::filesystem::directory_iterator(SourceDir() + "/examples/paper")) {
+    if (entry.path().extension() != ".yaml") continue;
+    ++files;
+    const std::string name = entry.path().filename().string();
+    ASSERT_OK_AND_ASSIGN(std::string text, ReadFile(entry.path().string()));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep paper,
+                         ParseAndExpandSweep(text, name, *catalog));
+    const std::vector<DatasetPlan> plans = PlanDatasets(paper, *catalog);
+    ASSERT_EQ(static_cast<int>(plans.size()), paper.num_collect) << name;
+    ASSERT_FALSE(plans.empty()) << name;
+    for (const DatasetPlan& d : plans) {
+      SCOPED_TRACE(name + " " + d.task);
+      if (paper.env == "rware") {
+        EXPECT_EQ(d.steps_per_rollout, 0);
+        EXPECT_TRUE(d.rollouts == 122 || d.rollouts == 244 || d.rollouts == 610)
+            << d.rollouts;
+        EXPECT_EQ(d.episodes, d.rollouts == 122   ? 15616
+                              : d.rollouts == 244 ? 31232
+                                                  : 78080);
+        // Upper bound: episodes x 500 steps; the paper's tiny-2ag holds
+        // 7,493,913 steps in its 15,616 episodes.
+        EXPECT_EQ(d.transitions, d.episodes * 500);
+      } else {
+        const double want = paper.env == "connector" ? 10.24e6
+                            : paper.env == "smax"    ? 49.5e6
+                                                     : 3.99e6;
+        EXPECT_FALSE(d.transitions_upper_bound);
+        EXPECT_NEAR(static_cast<double>(d.transitions), want, 1e-3 * want);
+        if (paper.env == "connector") {
+          EXPECT_EQ(d.rollouts, 50);  // the paper's 50 checkpoints
+          EXPECT_EQ(d.episodes_per_rollout, 160);
+          EXPECT_EQ(d.transitions, 50 * 160 * 1280);
+        }
+      }
+    }
+    // The cpu scale stays small (no step budget, a few episodes a rollout).
+    ASSERT_OK_AND_ASSIGN(std::string scaled,
+                         ApplySweepScale(text, "cpu", name));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep cpu,
+                         ParseAndExpandSweep(scaled, name, *catalog));
+    for (const DatasetPlan& d : PlanDatasets(cpu, *catalog)) {
+      EXPECT_EQ(d.steps_per_rollout, 0) << name;
+      EXPECT_LE(d.episodes, 30 * 8) << name;
+    }
+  }
+  EXPECT_GE(files, 15);
+}
+
 }  // namespace
 }  // namespace mtmarl::sweep

@@ -128,7 +128,8 @@ dataset: {rollouts: 10}
   EXPECT_EQ(p["train"]["batch_size"], 480);
   EXPECT_EQ(p["model"]["embed_dim"], 512);
   EXPECT_EQ(p["test_tasks"].size(), 4);  // default: the env's test split
-  EXPECT_EQ(p["collect"]["episodes_per_rollout"], 1);
+  EXPECT_EQ(p["collect"]["episodes_per_rollout"], 128);  // one evaluation
+  EXPECT_FALSE(p["collect"].contains("steps_per_rollout"));
   const auto& eval = s.jobs[2];
   EXPECT_EQ(eval.kind, JobKind::kEval);
   EXPECT_EQ(eval.payload["episodes"], 320);

@@ -21,6 +21,9 @@ struct CatalogTask {
   std::string split;  // "train" | "test"
   // Proxy-coverage descriptor (envs Task::descriptor values); may be empty.
   std::vector<double> descriptor;
+  // Most env steps of an episode (EnvSpec::time_limit); 0 = unknown. Bounds
+  // the dataset size estimates of PlanDatasets.
+  int time_limit = 0;
 };
 
 class TaskCatalog {

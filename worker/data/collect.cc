@@ -141,16 +141,19 @@ ReturnStats Summarise(const std::vector<double>& r) {
 }
 
 nlohmann::json Fingerprint(const CollectConfig& c) {
-  return {{"format_version", kDatasetFormatVersion},
-          {"task", c.task},
-          {"seed", c.seed},
-          {"rollouts", c.rollouts},
-          {"episodes_per_rollout", c.episodes_per_rollout},
-          {"quality_exponent", c.quality_exponent},
-          {"reference_episodes", c.reference_episodes},
-          {"compressor", CompressorName(c.compressor)},
-          {"compression_level", c.compression_level},
-          {"chunk_target_bytes", c.chunk_target_bytes}};
+  nlohmann::json f = {{"format_version", kDatasetFormatVersion},
+                      {"task", c.task},
+                      {"seed", c.seed},
+                      {"rollouts", c.rollouts},
+                      {"episodes_per_rollout", c.episodes_per_rollout},
+                      {"quality_exponent", c.quality_exponent},
+                      {"reference_episodes", c.reference_episodes},
+                      {"compressor", CompressorName(c.compressor)},
+                      {"compression_level", c.compression_level},
+                      {"chunk_target_bytes", c.chunk_target_bytes}};
+  // Only when set, so collections without a budget keep their fingerprint.
+  if (c.steps_per_rollout > 0) f["steps_per_rollout"] = c.steps_per_rollout;
+  return f;
 }
 
 absl::Status Validate(const CollectConfig& c) {
@@ -164,6 +167,10 @@ absl::Status Validate(const CollectConfig& c) {
   if (c.episodes_per_rollout < 1) {
     return bad(absl::StrCat("--episodes-per-rollout must be >= 1, got ",
                             c.episodes_per_rollout));
+  }
+  if (c.steps_per_rollout < 0) {
+    return bad(absl::StrCat("--steps-per-rollout must be >= 0 (0 = off), got ",
+                            c.steps_per_rollout));
   }
   if (c.threads < 1 || c.threads > 1024) {
     return bad(absl::StrCat("--threads must be in [1, 1024], got ", c.threads));
@@ -388,31 +395,42 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
         RolloutQuality(j, config.rollouts, config.quality_exponent);
     const uint64_t rollout_seed =
         DeriveSeed(config.seed, static_cast<uint64_t>(j));
-    RETURN_IF_ERROR(ParallelFor(E, workers, [&](int w, int e) -> absl::Status {
-      if (envs[w] == nullptr) envs[w] = task->make_env(rollout_seed, 0);
-      std::unique_ptr<envs::Policy> policy =
-          envs::MakeQualityPolicy(task->make_expert(), q);
-      Rng rng(rollout_seed ^ kPolicySalt, static_cast<uint64_t>(e));
-      buffers[e].Clear();
-      return RunEpisode(*task, *envs[w], *policy, rollout_seed,
-                        static_cast<uint64_t>(e), rng, &buffers[e],
-                        &returns[e]);
-    }));
     CheckpointStats cp;
     cp.rollout = j;
     cp.quality = q;
-    cp.episodes = E;
     cp.first_row = writer->rows();
-    for (int e = 0; e < E; ++e) {
-      const EpisodeBuffer& b = buffers[e];
-      rollout_column.assign(static_cast<size_t>(b.steps), j);
-      RETURN_IF_ERROR(writer->Append(b.steps, b.obs.data(), b.actions.data(),
-                                     b.legal.data(), b.rewards.data(),
-                                     b.team.data(), b.term.data(),
-                                     b.trunc.data(), rollout_column.data()));
-      cp.timesteps += b.steps;
+    std::vector<double> kept_returns;
+    // Waves of E episodes; without a budget exactly one wave. Episode
+    // `first + e` has the same seeds whatever the wave split or thread count.
+    for (int64_t first = 0;; first += E) {
+      RETURN_IF_ERROR(
+          ParallelFor(E, workers, [&](int w, int e) -> absl::Status {
+            if (envs[w] == nullptr) envs[w] = task->make_env(rollout_seed, 0);
+            std::unique_ptr<envs::Policy> policy =
+                envs::MakeQualityPolicy(task->make_expert(), q);
+            const uint64_t episode = static_cast<uint64_t>(first + e);
+            Rng rng(rollout_seed ^ kPolicySalt, episode);
+            buffers[e].Clear();
+            return RunEpisode(*task, *envs[w], *policy, rollout_seed, episode,
+                              rng, &buffers[e], &returns[e]);
+          }));
+      bool reached = false;
+      for (int e = 0; e < E && !reached; ++e) {
+        const EpisodeBuffer& b = buffers[e];
+        rollout_column.assign(static_cast<size_t>(b.steps), j);
+        RETURN_IF_ERROR(writer->Append(b.steps, b.obs.data(), b.actions.data(),
+                                       b.legal.data(), b.rewards.data(),
+                                       b.team.data(), b.term.data(),
+                                       b.trunc.data(), rollout_column.data()));
+        cp.timesteps += b.steps;
+        ++cp.episodes;
+        kept_returns.push_back(returns[e]);
+        reached = config.steps_per_rollout > 0 &&
+                  cp.timesteps >= config.steps_per_rollout;
+      }
+      if (config.steps_per_rollout == 0 || reached) break;
     }
-    const ReturnStats rs = Summarise(returns);
+    const ReturnStats rs = Summarise(kept_returns);
     cp.return_mean = rs.mean;
     cp.return_std = rs.std;
     cp.return_min = rs.min;
@@ -450,8 +468,10 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
       CollectProgress p;
       p.rollouts_done = j + 1;
       p.rollouts_total = config.rollouts;
-      p.episodes_done = static_cast<int64_t>(j + 1) * E;
+      for (const CheckpointStats& c : manifest.checkpoints)
+        p.episodes_done += c.episodes;
       p.episodes_total = static_cast<int64_t>(config.rollouts) * E;
+      p.timesteps_total = config.rollouts * config.steps_per_rollout;
       p.timesteps = writer->rows();
       if (!progress(p) && j + 1 < config.rollouts) {
         return absl::CancelledError(absl::StrCat(
@@ -466,6 +486,9 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
                                     rollout_start)
           .count();
 
+  manifest.episodes = 0;
+  for (const CheckpointStats& c : manifest.checkpoints)
+    manifest.episodes += c.episodes;
   RETURN_IF_ERROR(writer->Finish(&manifest));
   RETURN_IF_ERROR(SyncFilesystem(partial));
   // Killed after this: `.partial` has its marker but no state, so a rerun
@@ -489,8 +512,10 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
   summary.seconds = std::chrono::duration<double>(
                         std::chrono::steady_clock::now() - start_time)
                         .count();
-  const int64_t collected =
-      static_cast<int64_t>(config.rollouts - first_rollout) * E;
+  int64_t collected = 0;
+  for (const CheckpointStats& c : summary.manifest.checkpoints) {
+    if (c.rollout >= first_rollout) collected += c.episodes;
+  }
   summary.episodes_per_second =
       rollout_seconds > 0 ? collected / rollout_seconds : 0.0;
   return summary;

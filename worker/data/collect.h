@@ -3,7 +3,9 @@
 // Offline dataset collection (docs/datasets.md): emulates the checkpoints of
 // an improving online learner with the task's scripted expert mixed with
 // random legal actions (envs MakeQualityPolicy). One rollout = one
-// "evaluation" of `episodes_per_rollout` episodes; rollout j of R uses quality
+// "evaluation" of `episodes_per_rollout` episodes (or, with
+// `steps_per_rollout`, as many episodes as reach that many steps); rollout j
+// of R uses quality
 //
 //   q_j = (j / (R - 1)) ^ quality_exponent      (q = 1 when R = 1),
 //
@@ -50,9 +52,17 @@ struct CollectConfig {
   uint64_t seed = 0;               // the collection's master seed
   int rollouts = 122;              // R (paper, RWARE: 122 / 244 / 610)
   int episodes_per_rollout = 128;  // one evaluation (paper: 128 episodes)
-  double quality_exponent = 1.0;   // q_j = (j/(R-1))^exponent; 1 = linear
-  int reference_episodes = 320;    // expert episodes for the reference return
-  int threads = 1;                 // worker threads (episodes in parallel)
+  // Timestep budget per rollout; 0 = off (each rollout is exactly
+  // episodes_per_rollout episodes). When > 0, a rollout plays waves of
+  // episodes_per_rollout episodes (episode e of the rollout always has the
+  // same seeds) and keeps the shortest prefix of its episodes whose steps
+  // reach the budget: the paper sizes its Connector / SMAX / LBF datasets in
+  // transitions (Connector: 50 checkpoints x 160 x 1,280 = 10.24 M steps).
+  // The data do not depend on the thread count.
+  int64_t steps_per_rollout = 0;
+  double quality_exponent = 1.0;  // q_j = (j/(R-1))^exponent; 1 = linear
+  int reference_episodes = 320;   // expert episodes for the reference return
+  int threads = 1;                // worker threads (episodes in parallel)
   Compressor compressor = Compressor::kZstd;
   int compression_level = 3;
   int64_t chunk_target_bytes = 1 << 19;  // raw bytes per chunk (~512 KiB)
@@ -64,8 +74,9 @@ struct CollectConfig {
 struct CollectProgress {
   int rollouts_done = 0;
   int rollouts_total = 0;
-  int64_t episodes_done = 0;  // dataset episodes only (not reference ones)
-  int64_t episodes_total = 0;
+  int64_t episodes_done = 0;    // dataset episodes only (not reference ones)
+  int64_t episodes_total = 0;   // R * E; with a step budget, not known ahead
+  int64_t timesteps_total = 0;  // R * steps_per_rollout; 0 without a budget
   int64_t timesteps = 0;
 };
 // Called after every committed rollout (from the calling thread). Return

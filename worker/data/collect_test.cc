@@ -264,6 +264,68 @@ TEST_F(CollectTest, RegisteredFamiliesAreDeterministicAcrossThreadCounts) {
   }
 }
 
+// A step budget per rollout: every rollout keeps the shortest prefix of its
+// episodes that reaches the budget (waves of episodes_per_rollout), the same
+// episodes a large fixed-episode collection starts with, whatever the thread
+// count; the manifest and the stats count the episodes actually recorded.
+TEST_F(CollectTest, StepBudgetKeepsTheShortestPrefixOfEpisodes) {
+  CollectConfig wide = Config("toy/b", "wide");
+  wide.rollouts = 2;
+  wide.episodes_per_rollout = 40;  // more than the budget needs
+  ASSERT_OK_AND_ASSIGN(CollectSummary all, CollectDataset(wide));
+  const int64_t rollout0_steps = all.manifest.checkpoints[0].timesteps;
+  ASSERT_GT(rollout0_steps, 40);
+  const int64_t budget = rollout0_steps / 3;
+
+  // Per-episode lengths of rollout 0 from the wide collection.
+  ASSERT_OK_AND_ASSIGN(auto reader, DatasetReader::Open(wide.out_dir));
+  std::vector<uint8_t> term(all.manifest.timesteps),
+      trunc(all.manifest.timesteps);
+  ASSERT_OK(reader->array(kTerminated)
+                .ReadRows(0, all.manifest.timesteps, term.data()));
+  ASSERT_OK(reader->array(kTruncated)
+                .ReadRows(0, all.manifest.timesteps, trunc.data()));
+  int64_t steps = 0, want_episodes = 0, want_steps = 0;
+  for (int64_t r = 0; r < rollout0_steps && want_steps == 0; ++r) {
+    ++steps;
+    if (term[r] || trunc[r]) {
+      ++want_episodes;
+      if (steps >= budget) want_steps = steps;
+    }
+  }
+  ASSERT_GT(want_episodes, 5);  // several waves of 4 below
+
+  for (int threads : {1, 3}) {
+    CollectConfig c = Config("toy/b", "budget" + std::to_string(threads));
+    c.rollouts = 2;
+    c.episodes_per_rollout = 4;  // the wave
+    c.steps_per_rollout = budget;
+    c.threads = threads;
+    ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(c));
+    ASSERT_EQ(s.manifest.checkpoints.size(), 2u);
+    const CheckpointStats& cp = s.manifest.checkpoints[0];
+    EXPECT_EQ(cp.episodes, want_episodes) << threads;
+    EXPECT_EQ(cp.timesteps, want_steps) << threads;
+    EXPECT_GE(s.manifest.checkpoints[1].timesteps, budget);
+    EXPECT_EQ(s.manifest.episodes,
+              cp.episodes + s.manifest.checkpoints[1].episodes);
+    // Rollout 0's rows are the wide collection's first rows.
+    ASSERT_OK_AND_ASSIGN(auto r2, DatasetReader::Open(c.out_dir));
+    std::vector<int32_t> a1(static_cast<size_t>(want_steps) * 3),
+        a2(static_cast<size_t>(want_steps) * 3);
+    ASSERT_OK(reader->array(kActions).ReadRows(0, want_steps, a1.data()));
+    ASSERT_OK(r2->array(kActions).ReadRows(0, want_steps, a2.data()));
+    EXPECT_EQ(a1, a2);
+    ASSERT_OK_AND_ASSIGN(DatasetStats st, ComputeStats(c.out_dir));
+    EXPECT_EQ(st.all.episodes, s.manifest.episodes);
+  }
+  CollectConfig bad = Config("toy/b", "bad");
+  bad.steps_per_rollout = -1;
+  EXPECT_THAT(CollectDataset(bad).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("steps-per-rollout")));
+}
+
 TEST(StatsSummaryTest, QuantilesInterpolateLikeNumpy) {
   ReturnSummary s = Summarise({4, 1, 3, 2}, 10, 2.0);
   EXPECT_EQ(s.min, 1);

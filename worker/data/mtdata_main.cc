@@ -55,6 +55,11 @@ int main(int argc, char** argv) {
   c->add_option("--episodes-per-rollout", collect.episodes_per_rollout,
                 "episodes per rollout (one evaluation)")
       ->capture_default_str();
+  c->add_option("--steps-per-rollout", collect.steps_per_rollout,
+                "timestep budget per rollout: play waves of "
+                "--episodes-per-rollout episodes until this many steps are "
+                "recorded (0 = off: exactly --episodes-per-rollout episodes)")
+      ->capture_default_str();
   c->add_option("--threads", collect.threads, "worker threads")
       ->capture_default_str();
   c->add_option("--quality-exponent", collect.quality_exponent,

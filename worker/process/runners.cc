@@ -26,7 +26,10 @@ JobOutcome RunCollect(JobContext& ctx) {
     // schedule by the sampler at training time, so collection ignores it.
     quality = ds.value("quality", "all");
     const json collect = p.value("collect", json::object());
-    config.episodes_per_rollout = collect.value("episodes_per_rollout", 1);
+    // Defaults as the sweep's (docs/sweep-file.md): one evaluation of 128
+    // episodes per rollout, no step budget.
+    config.episodes_per_rollout = collect.value("episodes_per_rollout", 128);
+    config.steps_per_rollout = collect.value("steps_per_rollout", int64_t{0});
     config.seed = collect.value("seed", 0);
   } catch (const std::exception& e) {
     return JobOutcome::Failed(
@@ -43,7 +46,11 @@ JobOutcome RunCollect(JobContext& ctx) {
       "collecting", config.task);
   ctx.Log(absl::StrCat(
       "collecting ", config.task, ": ", config.rollouts, " rollouts x ",
-      config.episodes_per_rollout, " episodes, seed ", config.seed,
+      config.steps_per_rollout > 0
+          ? absl::StrCat(">= ", config.steps_per_rollout, " steps (waves of ",
+                         config.episodes_per_rollout, " episodes)")
+          : absl::StrCat(config.episodes_per_rollout, " episodes"),
+      ", seed ", config.seed,
       quality == "all" ? ""
                        : " (quality '" + quality +
                              "' is selected by the sampler when training)"));
@@ -58,7 +65,10 @@ JobOutcome RunCollect(JobContext& ctx) {
   } else {
     summary =
         data::CollectDataset(config, [&](const data::CollectProgress& pr) {
-          ctx.SetProgress(pr.episodes_done, pr.episodes_total, "collecting",
+          const bool by_steps = pr.timesteps_total > 0;
+          ctx.SetProgress(by_steps ? pr.timesteps : pr.episodes_done,
+                          by_steps ? pr.timesteps_total : pr.episodes_total,
+                          "collecting",
                           absl::StrCat("rollout ", pr.rollouts_done, "/",
                                        pr.rollouts_total));
           ctx.Metric("collect/episodes", pr.rollouts_done,
