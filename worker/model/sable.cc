@@ -223,6 +223,27 @@ torch::Tensor SableNetImpl::QValues(const torch::Tensor& u,
   return torch::matmul(torch::softmax(logits, -1), bin_centres_);
 }
 
+torch::Tensor ShiftedActionTokens(const torch::Tensor& actions,
+                                  const torch::Tensor& agent_mask,
+                                  torch::Tensor* valid) {
+  const int64_t b = actions.size(0), t_len = actions.size(1),
+                n = actions.size(2);
+  auto real = agent_mask > 0;
+  auto slot = torch::arange(n, actions.options()).view({1, 1, n});
+  // The last real slot <= i, then shifted: the last real slot < i (-1: none).
+  auto last = std::get<0>(torch::cummax(
+      torch::where(real, slot, torch::full_like(actions, -1)), 2));
+  auto prev = torch::cat({torch::full({b, t_len, 1}, -1, actions.options()),
+                          last.slice(2, 0, n - 1)},
+                         2);
+  auto prev_action = actions.gather(2, prev.clamp_min(0));
+  auto token =
+      torch::where(prev >= 0, prev_action + 1, torch::zeros_like(actions));
+  token = token.masked_fill(real.logical_not(), 0);
+  if (valid != nullptr) *valid = real.to(agent_mask.dtype());
+  return token;
+}
+
 SableOutput SableNetImpl::Forward(const SableInputs& in, bool need_policy,
                                   bool need_q) {
   const int64_t b = in.obs.size(0), t_len = in.obs.size(1), n = in.obs.size(2),
@@ -244,17 +265,13 @@ SableOutput SableNetImpl::Forward(const SableInputs& in, bool need_policy,
   }
   const auto& obs_rep = e;
 
-  // Shifted action tokens: slot 0 = start token (index 0); slot i >= 1 =
-  // previous slot's action + 1. Zero token for absent agents and for agents
-  // whose predecessor slot is absent (spec §6.1-6.2).
-  auto prev = torch::cat({torch::full({b, t_len, 1}, -1, in.actions.options()),
-                          in.actions.slice(2, 0, n - 1)},
-                         2);
-  auto token = (prev + 1).clamp_min(0).reshape({b, c});
-  auto mask = in.agent_mask.to(in.obs.options());
-  auto prev_mask = torch::cat(
-      {torch::ones({b, t_len, 1}, mask.options()), mask.slice(2, 0, n - 1)}, 2);
-  auto valid = (mask * prev_mask).reshape({b, c});
+  // Shifted action tokens (see ShiftedActionTokens): real agents get the
+  // previous real agent's action whatever pads lie between them.
+  torch::Tensor valid;
+  auto token = ShiftedActionTokens(in.actions,
+                                   in.agent_mask.to(in.obs.options()), &valid)
+                   .reshape({b, c});
+  valid = valid.reshape({b, c});
 
   auto u = dec_norm(Gelu(EmbedTokens(token, valid)));
   for (size_t blk = 0; blk < dec_blocks->size(); ++blk) {

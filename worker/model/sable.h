@@ -14,9 +14,14 @@
 //     team: 3 * L * H * h_s^2 floats.
 // Both give the same numbers for the same inputs (tested).
 //
-// Padding (spec §1.8, §6.1): an agent row with zero observation and a zero
-// action token contributes nothing to any other token; Forward builds the zero
-// tokens from agent_mask.
+// Padding: an agent row with zero observation and a zero action token
+// contributes nothing to any other token; Forward builds the zero tokens from
+// agent_mask. Padded slots may sit anywhere among the real ones (the
+// per-update shuffle mixes them): the decoder token of a real agent is the
+// action of the previous *real* agent of its step (the start token for the
+// first real agent), exactly what execution feeds when it runs the real
+// agents alone in that order. So real agents' outputs do not depend on where
+// the pads are, or whether there are any (tested).
 #ifndef MTMARL_WORKER_MODEL_SABLE_H_
 #define MTMARL_WORKER_MODEL_SABLE_H_
 
@@ -41,6 +46,15 @@ struct SableInputs {
   torch::Tensor agent_mask;  // [B, T, N] float, 1 = real agent
   torch::Tensor resets;      // [B, T] float, 1 = step t starts a new episode
 };
+
+// The decoder's shifted action tokens of a window (teacher forcing): [B, T, N]
+// int64, 0 = the start token, a + 1 = the previous real agent's action a, for
+// every slot with agent_mask > 0; padded slots get 0 and *valid = 0 there
+// (their embedding is zeroed). With agent_mask all ones this is the plain
+// shift of og-marl Oryx.
+torch::Tensor ShiftedActionTokens(const torch::Tensor& actions,
+                                  const torch::Tensor& agent_mask,
+                                  torch::Tensor* valid);
 
 struct SableOutput {
   torch::Tensor logits;    // [B, T, N, A] policy logits, illegal = kMaskedValue

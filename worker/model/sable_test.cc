@@ -178,6 +178,119 @@ TEST(SableNetTest, PaddedAgentsAreInvisible) {
   }
 }
 
+// `in` (all agents real) spread over the slots of `pattern` (true = the next
+// real agent, false = a zero pad with only action 0 legal).
+SableInputs InterleavePads(const SableInputs& in,
+                           const std::vector<bool>& pattern) {
+  const int64_t b = in.obs.size(0), t = in.obs.size(1), o = in.obs.size(3),
+                a = in.legal.size(3);
+  const int64_t slots = static_cast<int64_t>(pattern.size());
+  SableInputs out;
+  out.obs = torch::zeros({b, t, slots, o});
+  out.actions = torch::zeros({b, t, slots}, torch::kInt64);
+  out.legal = torch::zeros({b, t, slots, a}, torch::kBool);
+  out.legal.select(3, 0).fill_(true);
+  out.agent_mask = torch::zeros({b, t, slots});
+  out.resets = in.resets.clone();
+  int64_t next = 0;
+  for (int64_t k = 0; k < slots; ++k) {
+    if (!pattern[k]) continue;
+    out.obs.select(2, k).copy_(in.obs.select(2, next));
+    out.actions.select(2, k).copy_(in.actions.select(2, next));
+    out.legal.select(2, k).copy_(in.legal.select(2, next));
+    out.agent_mask.select(2, k).fill_(1.0);
+    ++next;
+  }
+  return out;
+}
+
+// The decoder input of every real agent is what execution feeds it when it
+// runs the real agents in the same order: the start token for the first, the
+// previous real agent's action + 1 for the others, whatever pads lie between
+// them. (Before: an agent right after a pad got an all-zero token.)
+TEST(SableNetTest, RealAgentsAfterPadsGetThePreviousRealAgentsAction) {
+  const std::vector<bool> pattern = {false, true, false, false,
+                                     true,  true, false, true};
+  ModelConfig c = SmallConfig();
+  SableInputs compact = RandomWindow(2, 3, 4, c, 31);
+  SableInputs padded = InterleavePads(compact, pattern);
+  torch::Tensor valid;
+  auto tokens = ShiftedActionTokens(padded.actions, padded.agent_mask, &valid);
+  for (int64_t s = 0; s < 2; ++s) {
+    for (int64_t t = 0; t < 3; ++t) {
+      int64_t rank = 0;  // position of the agent in execution order
+      for (int64_t k = 0; k < static_cast<int64_t>(pattern.size()); ++k) {
+        if (!pattern[k]) {
+          EXPECT_EQ(valid[s][t][k].item<float>(), 0.f);
+          EXPECT_EQ(tokens[s][t][k].item<int64_t>(), 0);
+          continue;
+        }
+        // What execution feeds agent `rank` (worker/eval, DecodeAgent).
+        const int64_t fed =
+            rank == 0 ? 0 : compact.actions[s][t][rank - 1].item<int64_t>() + 1;
+        EXPECT_EQ(tokens[s][t][k].item<int64_t>(), fed)
+            << "seq " << s << " step " << t << " slot " << k;
+        EXPECT_EQ(valid[s][t][k].item<float>(), 1.f);
+        ++rank;
+      }
+    }
+  }
+  // No pads: the plain og-marl shift.
+  auto plain = ShiftedActionTokens(compact.actions, compact.agent_mask, &valid);
+  EXPECT_TRUE(
+      torch::equal(plain.select(2, 0), torch::zeros({2, 3}, torch::kInt64)));
+  EXPECT_TRUE(
+      torch::equal(plain.slice(2, 1, 4), compact.actions.slice(2, 0, 3) + 1));
+}
+
+// End to end: the training pass over a window with interleaved pads gives
+// every real agent the logits and Q values that step-by-step execution of
+// the real agents alone (the evaluator's loop) gives.
+TEST(SableNetTest, InterleavedPadsTrainWhatExecutionRuns) {
+  ModelConfig c = SmallConfig();
+  SableNet net(c);
+  net->Initialize(33);
+  const int64_t b = 2, t_len = 4, n = 3;
+  SableInputs compact = RandomWindow(b, t_len, n, c, 35);
+  const std::vector<bool> pattern = {false, true, false, true, true, false};
+  SableInputs padded = InterleavePads(compact, pattern);
+  std::vector<int64_t> slot_of;
+  for (int64_t k = 0; k < static_cast<int64_t>(pattern.size()); ++k) {
+    if (pattern[k]) slot_of.push_back(k);
+  }
+  torch::NoGradGuard guard;
+  SableOutput window = net->Forward(padded);
+  SableState state = net->InitialState(b, torch::kCPU);
+  for (int64_t t = 0; t < t_len; ++t) {
+    net->BeginStep(&state, compact.resets.select(1, t));
+    auto obs_rep = net->EncodeStep(compact.obs.select(1, t), &state);
+    auto cross_q = net->CrossQueries(obs_rep);
+    for (int64_t i = 0; i < n; ++i) {
+      torch::Tensor token =
+          i == 0 ? torch::zeros({b}, torch::kInt64)
+                 : compact.actions.select(1, t).select(1, i - 1) + 1;
+      auto u =
+          net->DecodeAgent(token, obs_rep.select(1, i), cross_q, i, &state);
+      auto q = net->QValues(u, nullptr);
+      auto logits = net->PolicyLogits(u).masked_fill(
+          compact.legal.select(1, t).select(1, i).logical_not(), kMaskedValue);
+      const int64_t k = slot_of[i];
+      EXPECT_LT((logits - window.logits.select(1, t).select(1, k))
+                    .abs()
+                    .max()
+                    .item<double>(),
+                1e-4)
+          << "t " << t << " agent " << i << " slot " << k;
+      EXPECT_LT((q - window.q_raw.select(1, t).select(1, k))
+                    .abs()
+                    .max()
+                    .item<double>(),
+                1e-5)
+          << "t " << t << " agent " << i << " slot " << k;
+    }
+  }
+}
+
 // The teacher-forced window pass and step-by-step recurrent execution fed the
 // same actions give the same logits and Q values.
 TEST(SableNetTest, WindowForwardMatchesRecurrentExecution) {
