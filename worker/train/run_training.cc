@@ -90,21 +90,46 @@ absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(const std::string& env,
   return envs::FamilyLayout::Create(all, with_agent_id);
 }
 
+namespace {
+
+model::ModelConfig CompleteModel(const TrainJobConfig& config,
+                                 const envs::FamilyLayout& layout,
+                                 const envs::Task& first_task) {
+  model::ModelConfig m = config.model;
+  m.obs_width = layout.obs_width();
+  m.num_actions = layout.max_actions();
+  m.value_min = first_task.value_min;
+  m.value_max = first_task.value_max;
+  return m;
+}
+
+}  // namespace
+
+absl::StatusOr<model::ModelConfig> TrainedModelConfig(
+    const TrainJobConfig& config) {
+  ASSIGN_OR_RETURN(std::vector<const envs::Task*> tasks,
+                   ResolveTrainTasks(config));
+  ASSIGN_OR_RETURN(envs::FamilyLayout layout,
+                   FamilyLayoutFor(config.env, config.with_agent_id));
+  return CompleteModel(config, layout, *tasks.front());
+}
+
 absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                                         const MetricsCallback& on_metrics,
                                         const StopToken& stop,
                                         const RunOptions& run) {
   ASSIGN_OR_RETURN(std::vector<const envs::Task*> tasks,
                    ResolveTrainTasks(config));
+  // A non-positive normaliser would only fail (or silently flip the score) at
+  // the first evaluation, after training time was spent.
+  for (const auto& [task, ref] : config.reference_returns) {
+    RETURN_IF_ERROR(eval::CheckReferenceReturn(task, ref));
+  }
   ASSIGN_OR_RETURN(envs::FamilyLayout layout,
                    FamilyLayoutFor(config.env, config.with_agent_id));
 
   TrainerOptions opts;
-  opts.model = config.model;
-  opts.model.obs_width = layout.obs_width();
-  opts.model.num_actions = layout.max_actions();
-  opts.model.value_min = tasks.front()->value_min;
-  opts.model.value_max = tasks.front()->value_max;
+  opts.model = CompleteModel(config, layout, *tasks.front());
   opts.algorithm = config.algorithm;
   opts.train = config.train;
   opts.out_dir = config.out_dir;
@@ -141,7 +166,8 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
     sc.layout_scope = data::SamplerConfig::LayoutScope::kFamily;
     ASSIGN_OR_RETURN(sc.quality, data::ParseQualityFilter(config.quality));
     sc.max_rollouts = config.max_rollouts;
-    sc.balance_tasks = config.balance_tasks;
+    ASSIGN_OR_RETURN(sc.task_sampling,
+                     data::ParseTaskSampling(config.task_sampling));
     sc.mask_padding = config.mask_padding;
     ASSIGN_OR_RETURN(auto sampler,
                      data::Sampler::Create(sc, config.dataset_dirs));
