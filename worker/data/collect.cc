@@ -290,9 +290,25 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
   // From here on, the inputs are valid and we write into `partial` only.
   const std::filesystem::path parent = std::filesystem::path(out).parent_path();
   if (!parent.empty()) RETURN_IF_ERROR(MakeDirs(parent.string()));
-  RETURN_IF_ERROR(MakeDirs(partial));
-  RETURN_IF_ERROR(
-      WriteFileAtomic(partial + "/" + kPartialMarker, fingerprint.dump()));
+  if (Exists(partial)) {
+    RETURN_IF_ERROR(
+        WriteFileAtomic(partial + "/" + kPartialMarker, fingerprint.dump()));
+  } else {
+    // `partial` appears with its marker already inside (made as `.new`, then
+    // renamed), so a kill at any moment leaves no unmarked `partial` behind
+    // (one did, between mkdir and the marker, and failed every later attempt
+    // on that cache); a leftover `.new` is ours to remove.
+    const std::string fresh = partial + ".new";
+    RETURN_IF_ERROR(RemoveAll(fresh));
+    RETURN_IF_ERROR(MakeDirs(fresh));
+    RETURN_IF_ERROR(
+        WriteFileAtomic(fresh + "/" + kPartialMarker, fingerprint.dump()));
+    if (std::rename(fresh.c_str(), partial.c_str()) != 0) {
+      return absl::InternalError(absl::StrCat("collect: cannot rename '", fresh,
+                                              "' to '", partial,
+                                              "': ", std::strerror(errno)));
+    }
+  }
 
   DatasetWriter::Layout layout;
   layout.num_agents = spec.num_agents;

@@ -130,6 +130,24 @@ TEST_F(CollectTest, RestartDiscardsAPartialCollection) {
   EXPECT_EQ(s.manifest.rollouts, 2);
 }
 
+// A kill while the partial directory was being made (before its marker)
+// leaves only `<out>.partial.new`; the next run removes it and collects.
+TEST_F(CollectTest, AKillWhileMakingThePartialDirectoryDoesNotBlockReruns) {
+  CollectConfig c = Config("toy/a", "made");
+  ASSERT_OK(MakeDirs(c.out_dir + ".partial.new"));
+  ASSERT_OK(WriteFileAtomic(c.out_dir + ".partial.new/half", "x"));
+  ASSERT_OK_AND_ASSIGN(CollectSummary s, CollectDataset(c));
+  EXPECT_EQ(s.manifest.rollouts, 4);
+  EXPECT_FALSE(Exists(c.out_dir + ".partial.new"));
+  EXPECT_FALSE(Exists(c.out_dir + ".partial"));
+  // An unmarked `.partial` is still someone else's and is refused.
+  CollectConfig other = Config("toy/a", "foreign");
+  ASSERT_OK(MakeDirs(other.out_dir + ".partial"));
+  EXPECT_THAT(CollectDataset(other).status(),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("not made by mtdata collect")));
+}
+
 TEST_F(CollectTest, RecordsEveryStepConsistently) {
   CollectConfig c = Config("toy/d", "data");  // N=3, A=3, time limit 4
   c.rollouts = 3;
