@@ -33,13 +33,17 @@ bool Slow() {
   return s != nullptr && std::string(s) == "slow";
 }
 
-// Two datasets x two seeds = 4 cells: 2 collect, 4 train, 4 eval jobs.
+// Two datasets x two seeds = 4 cells: 2 collect, 4 train, 4 eval jobs (slow:
+// three datasets x four seeds = 12 cells, so that 50 kills keep hitting
+// running jobs).
 std::string Sweep() {
-  return "name: chaos\nenv: lbf\nalgorithms: [bc]\nseeds: [0, 1]\n"
-         "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
-         "dataset: {rollouts: [24, 28], quality: all}\n"
+  return std::string("name: chaos\nenv: lbf\nalgorithms: [bc]\n") +
+         (Slow() ? "seeds: [0, 1, 2, 3]\n" : "seeds: [0, 1]\n") +
+         "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n" +
+         (Slow() ? "dataset: {rollouts: [24, 28, 32], quality: all}\n"
+                 : "dataset: {rollouts: [24, 28], quality: all}\n") +
          "collect: {episodes_per_rollout: 2}\n"
-         "model: {embed_dim: 16, heads: 1, blocks: 1}\n"
+         "model: {embed_dim: 16, heads: 1, blocks: 1}\n" +
          "train: {updates: 300, batch_size: 16, seq_len: 10, eval_every: 30, "
          "eval_episodes: 2, checkpoint_every: 30}\n"
          "eval: {episodes: 64, checkpoint: best, on: [test]}\n"
@@ -176,9 +180,10 @@ TEST_F(ChaosTest, WorkerAndCoordinatorKillsLeaveTheUndisturbedResults) {
   int rows = 0, calm_rows = 0;
   const Results results = RawResults(addr_, sweep, &rows);
   const Results calm = RawResults(calm_addr, calm_sweep, &calm_rows);
-  // One raw row per (eval job, task): 4 cells x 1 test task, no duplicates.
-  EXPECT_EQ(rows, 4);
-  EXPECT_EQ(calm_rows, 4);
+  // One raw row per (eval job, task): a cell has 1 test task; no duplicates.
+  const int cells = Slow() ? 12 : 4;
+  EXPECT_EQ(rows, cells);
+  EXPECT_EQ(calm_rows, cells);
   EXPECT_EQ(results, calm);
   std::printf(
       "chaos: %d worker kills (%d with a job running), %d coordinator kills, "

@@ -96,7 +96,8 @@ TEST_F(ReconnectTest, WorkerTakesWorkSoonAfterTheCoordinatorIsBack) {
   std::ofstream(file) << "name: reconnect\nenv: lbf\nalgorithms: [bc]\n"
                          "seeds: [0]\ntrain_tasks: [8x8-2p-2f]\n"
                          "test_tasks: [12x12-4p-5f]\n"
-                         "dataset: {rollouts: [4], quality: all}\n";
+                         "dataset: {rollouts: [4], quality: all}\n"
+                         "collect: {episodes_per_rollout: 1}\n";
   json sub = CtlAt(addr_, {"submit", file});
   ASSERT_TRUE(sub.is_object());
   const std::string sweep = sub.value("sweep_id", "");
