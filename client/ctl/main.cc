@@ -1024,28 +1024,14 @@ std::vector<std::string> CellsWithoutResults(
   for (const auto& sw : sweeps) {
     auto jobs = AllJobs(cli, sw, {}, {v1::EVAL});
     if (!jobs.ok()) continue;
-    std::map<std::string, std::pair<int, int>> by_cell;  // (ok, ended badly)
+    std::vector<EvalJobState> evals;
     for (const auto& j : *jobs) {
-      json ax = json::parse(j.axes_json().empty() ? "{}" : j.axes_json(),
-                            nullptr, false);
-      if (!ax.is_object()) ax = json::object();
-      ax.erase("seed");
-      auto& [ok, bad] = by_cell[ax.dump()];
-      if (j.state() == v1::SUCCEEDED) ++ok;
-      if (j.state() == v1::FAILED || j.state() == v1::UPSTREAM_FAILED ||
-          j.state() == v1::CANCELLED) {
-        ++bad;
-      }
+      evals.push_back({json::parse(j.axes_json().empty() ? "{}" : j.axes_json(),
+                                   nullptr, false),
+                       v1::JobState_Name(j.state())});
     }
-    for (const auto& [cell, counts] : by_cell) {
-      if (counts.first == 0 && counts.second > 0) {
-        out.push_back(fmt::format(
-            "warning: sweep {}: cell {} has no results: {} eval job(s) ended "
-            "FAILED, UPSTREAM_FAILED or CANCELLED (mtctl jobs --sweep {} "
-            "--state FAILED)",
-            sw, AxesText(cell), counts.second, sw));
-      }
-    }
+    for (auto& line : ctl::CellsWithoutResults(sw, evals))
+      out.push_back(std::move(line));
   }
   return out;
 }

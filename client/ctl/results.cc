@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
@@ -372,6 +373,41 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
     t.AddRow(std::move(row));
   }
   return t;
+}
+
+std::vector<std::string> CellsWithoutResults(
+    const std::string& sweep, const std::vector<EvalJobState>& eval_jobs) {
+  // Cell (axes without seed, as JSON text) -> (succeeded, ended for good).
+  std::map<std::string, std::pair<int, int>> by_cell;
+  for (const auto& j : eval_jobs) {
+    nlohmann::json axes =
+        j.axes.is_object() ? j.axes : nlohmann::json::object();
+    axes.erase("seed");
+    auto& [ok, ended] = by_cell[axes.dump()];
+    if (j.state == "SUCCEEDED") ++ok;
+    if (j.state == "FAILED" || j.state == "UPSTREAM_FAILED" ||
+        j.state == "CANCELLED") {
+      ++ended;
+    }
+  }
+  std::vector<std::string> out;
+  for (const auto& [cell, counts] : by_cell) {
+    if (counts.first > 0 || counts.second == 0) continue;
+    std::vector<std::string> parts;
+    const nlohmann::json axes = nlohmann::json::parse(cell);
+    for (auto it = axes.begin(); it != axes.end(); ++it) {
+      parts.push_back(it.key() + "=" +
+                      (it.value().is_string() ? it.value().get<std::string>()
+                                              : it.value().dump()));
+    }
+    out.push_back(absl::StrCat(
+        "warning: sweep ", sweep, ": cell ", absl::StrJoin(parts, " "),
+        " has no results: ", counts.second,
+        " eval job(s) ended FAILED, UPSTREAM_FAILED or CANCELLED (mtctl jobs "
+        "--sweep ",
+        sweep, " --state failed)"));
+  }
+  return out;
 }
 
 }  // namespace mtmarl::ctl

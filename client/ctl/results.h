@@ -83,6 +83,19 @@ std::set<std::string> KnownFields(const std::vector<EvalRow>& rows);
 absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
                                      const ResultsOptions& options);
 
+// One eval job of a sweep as `mtctl jobs` lists it.
+struct EvalJobState {
+  nlohmann::json axes;  // the cell's axes (with seed)
+  std::string state;    // "SUCCEEDED", "FAILED", ...
+};
+
+// Cells (axes without seed) none of whose eval jobs SUCCEEDED while at least
+// one ended FAILED, UPSTREAM_FAILED or CANCELLED: they have no row in a
+// results table. One warning line per cell, naming the sweep, the cell's
+// axes and how many eval jobs ended so.
+std::vector<std::string> CellsWithoutResults(
+    const std::string& sweep, const std::vector<EvalJobState>& eval_jobs);
+
 }  // namespace mtmarl::ctl
 
 #endif  // MTMARL_CLIENT_CTL_RESULTS_H_

@@ -179,5 +179,26 @@ TEST(ResultsTest, BadOptionsAreRejected) {
               StatusIs(absl::StatusCode::kNotFound, HasSubstr("no eval job")));
 }
 
+// A cell whose every seed failed has no row; it is named, with its axes
+// and count, instead of vanishing. A cell with one success, or still
+// running, is not.
+TEST(ResultsTest, CellsWhoseEvalsAllFailedAreNamed) {
+  using nlohmann::json;
+  const std::vector<EvalJobState> jobs = {
+      {json{{"algorithm", "oryx"}, {"seed", 0}}, "FAILED"},
+      {json{{"algorithm", "oryx"}, {"seed", 1}}, "UPSTREAM_FAILED"},
+      {json{{"algorithm", "bc"}, {"seed", 0}}, "FAILED"},
+      {json{{"algorithm", "bc"}, {"seed", 1}}, "SUCCEEDED"},
+      {json{{"algorithm", "cql"}, {"seed", 0}}, "RUNNING"},
+  };
+  const auto lines = CellsWithoutResults("qs", jobs);
+  ASSERT_EQ(lines.size(), 1u);
+  EXPECT_EQ(lines[0],
+            "warning: sweep qs: cell algorithm=oryx has no results: 2 eval "
+            "job(s) ended FAILED, UPSTREAM_FAILED or CANCELLED (mtctl jobs "
+            "--sweep qs --state failed)");
+  EXPECT_TRUE(CellsWithoutResults("qs", {}).empty());
+}
+
 }  // namespace
 }  // namespace mtmarl::ctl
