@@ -7,3 +7,11 @@ if(MTMARL_BUILD_TESTS)
     COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/bench/summarize_test.py)
   set_tests_properties(bench_summarize_test PROPERTIES LABELS unit TIMEOUT 60)
 endif()
+if(MTMARL_BUILD_TESTS)
+  # Every figure block of docs/performance.md and every docs/results/ record
+  # names its commit and command.
+  add_test(NAME docs_figures_test
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/docs_figures_test.py
+            ${PROJECT_SOURCE_DIR})
+  set_tests_properties(docs_figures_test PROPERTIES LABELS unit TIMEOUT 60)
+endif()

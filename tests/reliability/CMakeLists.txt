@@ -39,5 +39,6 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
     mtmarl_rel_test(auth_tls_test 300 0 mtmarl_coord_client)
     mtmarl_rel_test(load_test 300 1800 mtmarl_coord_client)
     mtmarl_rel_test(corrupt_test 300 0 mtmarl_coord_client)
+    target_compile_definitions(corrupt_test PRIVATE MTMARL_WORKER_RUNS_TRAIN=${runs_train})
   endif()
 endif()

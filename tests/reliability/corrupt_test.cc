@@ -213,6 +213,92 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsTheEvalInputWithDataLoss) {
   EXPECT_FALSE(ckpt_digest.empty());
 }
 
+// End to end: the committed checkpoint is corrupted on the coordinator's
+// disk after the (simulated) train job succeeded; a real mtworker with the
+// training core leases the eval job, cannot fetch its input, and the job
+// fails with the checkpoint's digest in its message, with no result row.
+TEST_F(CorruptTest, CorruptedCheckpointFailsARealEvalJobNamingTheDigest) {
+  if (!MTMARL_WORKER_RUNS_TRAIN)
+    GTEST_SKIP() << "this build's mtworker does not run eval jobs";
+  StartCoordinator();
+  v1::SubmitRequest req;
+  req.set_spec_yaml(
+      "name: r6-eval\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
+      "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
+      "dataset: {rollouts: 2, quality: all}\n"
+      "eval: {episodes: 4, checkpoint: best, on: [test]}\n"
+      "retries: {errors: 0, lost: 0}\n");
+  auto sub = client_->Submit(req);
+  ASSERT_TRUE(sub.ok()) << sub.status();
+  v1::WorkerInfo info;
+  info.set_worker_id("sim");
+  info.add_queues("gpu");
+  info.add_queues("cpu");
+  std::string ckpt_digest;
+  // The simulated worker runs collect, then train (commits a checkpoint).
+  for (int step = 0; step < 2; ++step) {
+    v1::SynchronizeRequest s;
+    *s.mutable_worker() = info;
+    auto r = client_->Synchronize(s);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_TRUE(r->has_assignment()) << "step " << step;
+    const v1::Assignment& a = r->assignment();
+    ASSERT_NE(a.kind(), v1::EVAL) << "step " << step;
+    v1::ReportResultRequest rep;
+    *rep.mutable_lease() = a.lease();
+    rep.set_outcome(v1::ReportResultRequest::SUCCEEDED);
+    if (a.kind() == v1::COLLECT) {
+      auto d = client_->UploadBytes("r6 dataset", "dataset", &a.lease());
+      ASSERT_TRUE(d.ok()) << d.status();
+      auto* o = rep.add_outputs();
+      o->set_name("dataset");
+      o->set_digest(*d);
+    } else {
+      auto d = client_->UploadBytes(std::string(64 << 10, 'c'), "checkpoint",
+                                    &a.lease());
+      ASSERT_TRUE(d.ok()) << d.status();
+      ckpt_digest = *d;
+      v1::CommitCheckpointRequest c;
+      *c.mutable_lease() = a.lease();
+      c.set_step(10);
+      c.mutable_artifact()->set_digest(*d);
+      c.set_score(1.0);
+      c.set_has_score(true);
+      v1::CommitCheckpointResponse cr;
+      ASSERT_TRUE(client_
+                      ->Call(&v1::WorkerService::Stub::CommitCheckpoint,
+                             client_->worker(), c, &cr, "CommitCheckpoint")
+                      .ok());
+    }
+    ASSERT_TRUE(client_->ReportResult(rep).ok());
+  }
+  ASSERT_FALSE(ckpt_digest.empty());
+  FlipByte(BlobPath(root_ + "/coord", ckpt_digest), 1000);
+  ASSERT_TRUE(StartWorker(&worker_, addr_, "w0", root_ + "/cache",
+                          root_ + "/w0.log", "gpu,cpu"));
+  json eval;
+  ASSERT_TRUE(e2e::WaitFor(
+      [&] {
+        eval = CtlAt(addr_, {"jobs", "--kind", "eval"});
+        return eval.is_array() && eval.size() == 1 &&
+               eval[0]["state"] == "FAILED";
+      },
+      120))
+      << eval.dump() << Tail(root_ + "/w0.log");
+  json d = CtlAt(addr_, {"job", eval[0]["job"].get<std::string>()});
+  ASSERT_TRUE(d.is_object());
+  const std::string hex = ckpt_digest.substr(ckpt_digest.find(':') + 1, 16);
+  ASSERT_FALSE(d["attempts"].empty()) << d.dump();
+  EXPECT_EQ(d["attempts"][0].value("worker_id", ""), "w0") << d.dump();
+  EXPECT_THAT(d["attempts"][0].value("message", ""), HasSubstr(hex))
+      << d.dump();
+  // No result row from the failed eval (mtctl exits 1 when none exists).
+  e2e::RunResult res = e2e::RunProgram(
+      {e2e::Bin("mtctl"), "--coordinator", addr_, "results", "--raw"});
+  EXPECT_EQ(res.exit_code, 1) << res.out;
+  EXPECT_THAT(res.err, HasSubstr("no eval job has finished yet")) << res.err;
+}
+
 TEST_F(CorruptTest, UploadWithWrongBytesIsDataLossAndNotStored) {
   StartCoordinator();
   // The digest of "good bytes", the data of something else.
