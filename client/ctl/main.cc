@@ -24,11 +24,14 @@
 #include "client/ctl/rpc.h"
 #include "client/report/report.h"
 #include "envs/common/file_util.h"
+#include "envs/common/provenance.h"
 #include "envs/common/status_macros.h"
 #include "envs/coverage/coverage.h"
 #include "envs/registry/registry.h"
 #include "fmt/format.h"
+#include "google/protobuf/stubs/common.h"
 #include "google/protobuf/util/json_util.h"
+#include "grpcpp/grpcpp.h"
 #include "mtmarl/v1/coordinator.grpc.pb.h"
 #include "nlohmann/json.hpp"
 #include "server/sweep/sweep.h"
@@ -1189,6 +1192,12 @@ int Main(int argc, char** argv) {
   Globals g;
   CLI::App app{
       "mtctl: run multi-task offline MARL sweeps on an mtmarl coordinator"};
+  mtmarl::AddLibraryVersion("gRPC", grpc::Version());
+  mtmarl::AddLibraryVersion(
+      "protobuf",
+      google::protobuf::internal::VersionString(GOOGLE_PROTOBUF_VERSION));
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mtctl"); });
   app.require_subcommand(1);
   app.fallthrough();
   app.footer(R"(Examples:

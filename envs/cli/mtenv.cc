@@ -37,6 +37,7 @@
 #include "envs/cli/gif_writer.h"
 #include "envs/common/file_util.h"
 #include "envs/common/progress.h"
+#include "envs/common/provenance.h"
 #include "envs/common/rng.h"
 #include "envs/common/status_macros.h"
 #include "envs/core/canvas.h"
@@ -584,6 +585,8 @@ int Main(int argc, char** argv) {
   CLI::App app{
       "mtenv: inspect, step, roll out and render the paper's environment "
       "tasks"};
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mtenv"); });
   app.require_subcommand(1);
   app.set_help_all_flag("--help-all", "Help for every subcommand");
 

@@ -19,10 +19,14 @@
 #include "CLI/CLI.hpp"
 #include "absl/synchronization/mutex.h"
 #include "envs/common/logging.h"
+#include "envs/common/provenance.h"
+#include "google/protobuf/stubs/common.h"
+#include "grpcpp/grpcpp.h"
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/server.h"
 #include "server/store/db.h"
+#include "sqlite3.h"
 #include "yaml-cpp/yaml.h"
 
 namespace {
@@ -188,6 +192,13 @@ int main(int argc, char** argv) {
       "  mtcoord --data-dir DIR --listen ADDR [--config FILE]\n"
       "  mtcoord backup --data-dir DIR --out FILE\n"
       "  mtcoord check --data-dir DIR"};
+  mtmarl::AddLibraryVersion("gRPC", grpc::Version());
+  mtmarl::AddLibraryVersion(
+      "protobuf",
+      google::protobuf::internal::VersionString(GOOGLE_PROTOBUF_VERSION));
+  mtmarl::AddLibraryVersion("SQLite", sqlite3_libversion());
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mtcoord"); });
   ServerConfig defaults;
   std::string config_file, data_dir, listen, metrics_listen, token_file,
       worker_token_file;

@@ -18,7 +18,7 @@ if(TARGET mtmarl_envs)
   mtmarl_cc_library(NAME mtmarl_data
     SRCS collect.cc sampler.cc
     HDRS collect.h sampler.h
-    DEPS mtmarl_data_store mtmarl_envs Threads::Threads)
+    DEPS mtmarl_data_store mtmarl_envs mtmarl_provenance Threads::Threads)
 
   mtmarl_cc_binary(NAME mtdata SRCS mtdata_main.cc DEPS mtmarl_data CLI11::CLI11)
 

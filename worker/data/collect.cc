@@ -20,6 +20,7 @@
 #include "envs/common/file_util.h"
 #include "envs/common/logging.h"
 #include "envs/common/progress.h"
+#include "envs/common/provenance.h"
 #include "envs/common/rng.h"
 #include "envs/common/status_macros.h"
 #include "envs/registry/registry.h"
@@ -318,7 +319,9 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
   manifest.collection = {
       {"tool", "mtdata collect"},
       {"config", fingerprint},
-      {"threads_note", "the data do not depend on the thread count"}};
+      {"threads_note", "the data do not depend on the thread count"},
+      // Which binary collected it (docs/architecture.md "Provenance").
+      {"provenance", BuildProvenance().ToJson()}};
 
   int first_rollout = 0;
   if (!state.is_null()) {

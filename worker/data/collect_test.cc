@@ -10,6 +10,7 @@
 
 #include "envs/common/file_util.h"
 #include "envs/common/logging.h"
+#include "envs/common/provenance.h"
 #include "envs/common/status_matchers.h"
 #include "envs/registry/registry.h"
 #include "gmock/gmock.h"
@@ -66,6 +67,11 @@ TEST_F(CollectTest, DeterministicWhateverTheThreadCount) {
   EXPECT_EQ(s1.manifest.chunk_sha256, s3.manifest.chunk_sha256);
   EXPECT_EQ(s1.manifest.reference.mean, s3.manifest.reference.mean);
   EXPECT_EQ(s1.manifest.timesteps, s3.manifest.timesteps);
+  // The manifest names the binary that collected it.
+  const nlohmann::json prov =
+      s1.manifest.collection.value("provenance", nlohmann::json::object());
+  EXPECT_EQ(prov.value("commit", ""), BuildProvenance().commit) << prov;
+  EXPECT_EQ(prov.value("build_type", ""), BuildProvenance().build_type);
   // A different seed gives different data.
   CollectConfig other = Config("toy/b", "other");
   other.seed = 18;

@@ -21,6 +21,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
+#include "envs/common/provenance.h"
 #include "worker/data/collect.h"
 #include "worker/data/dataset.h"
 #include "worker/data/sampler.h"
@@ -39,6 +40,8 @@ int main(int argc, char** argv) {
   using namespace mtmarl::data;
   CLI::App app{
       "mtdata: collect, inspect and sample offline multi-agent datasets"};
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mtdata"); });
   app.require_subcommand(1);
 
   CollectConfig collect;

@@ -14,6 +14,8 @@
 #include "absl/strings/str_split.h"
 #include "envs/common/allocator.h"
 #include "envs/common/file_util.h"
+#include "envs/common/provenance.h"
+#include "torch/version.h"
 #include "worker/eval/evaluator.h"
 
 int main(int argc, char** argv) {
@@ -21,6 +23,9 @@ int main(int argc, char** argv) {
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"mteval: evaluate a Sable checkpoint"};
+  mtmarl::AddLibraryVersion("LibTorch", TORCH_VERSION);
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mteval"); });
   mtmarl::eval::EvalJobConfig cfg;
   std::string tasks, action = "auto", json_out;
   std::vector<std::string> refs;

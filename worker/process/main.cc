@@ -17,8 +17,16 @@
 #include "client/ctl/rpc.h"
 #include "envs/common/allocator.h"
 #include "envs/common/logging.h"
+#include "envs/common/provenance.h"
+#include "google/protobuf/stubs/common.h"
+#include "grpcpp/grpcpp.h"
 #include "worker/process/runners.h"
 #include "worker/process/worker.h"
+
+// The training core's LibTorch, when this mtworker links it.
+#if __has_include("torch/version.h")
+#include "torch/version.h"
+#endif
 
 namespace {
 
@@ -70,6 +78,15 @@ int main(int argc, char** argv) {
   CLI::App app{
       "mtworker: runs collect / train / eval jobs leased from an mtmarl "
       "coordinator"};
+  mtmarl::AddLibraryVersion("gRPC", grpc::Version());
+  mtmarl::AddLibraryVersion(
+      "protobuf",
+      google::protobuf::internal::VersionString(GOOGLE_PROTOBUF_VERSION));
+#ifdef TORCH_VERSION
+  mtmarl::AddLibraryVersion("LibTorch", TORCH_VERSION);
+#endif
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mtworker"); });
   app.add_option("--coordinator", config.coordinator, "coordinator HOST:PORT")
       ->envname("MTCTL_COORDINATOR")
       ->required();

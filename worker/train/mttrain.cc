@@ -12,7 +12,9 @@
 #include <iostream>
 
 #include "envs/common/allocator.h"
+#include "envs/common/provenance.h"
 #include "nlohmann/json.hpp"
+#include "torch/version.h"
 #include "worker/train/run_training.h"
 
 namespace {
@@ -28,6 +30,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{
       "mttrain: train a Sable model (MT Oryx / MT CQL-Sable / MT BC-Sable)"};
+  mtmarl::AddLibraryVersion("LibTorch", TORCH_VERSION);
+  app.set_version_flag("--version",
+                       [] { return mtmarl::VersionText("mttrain"); });
   std::string config_path, device, out_dir;
   int64_t updates = -1;
   bool no_resume = false, quiet = false;
