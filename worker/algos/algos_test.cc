@@ -335,10 +335,22 @@ class AllAlgorithmsTest : public ::testing::TestWithParam<AlgorithmKind> {
     mc.num_blocks = 2;
     return mc;
   }
-  double LossOf(const data::Batch& batch, const ModelConfig& mc) {
+  // head_scale multiplies the heads' output weights (their 0.01 init makes
+  // logits and Q values ~1e-2, which hides small differences in the trunk).
+  double LossOf(const data::Batch& batch, const ModelConfig& mc,
+                float head_scale = 1.f) {
     SableNet online(mc), target(mc);
     online->Initialize(5);
     target->Initialize(6);
+    if (head_scale != 1.f) {
+      torch::NoGradGuard g;
+      for (SableNet* net : {&online, &target}) {
+        if (!(*net)->policy_head.is_empty())
+          (*net)->policy_head->out->weight.mul_(head_scale);
+        if (!(*net)->q_head.is_empty())
+          (*net)->q_head->out->weight.mul_(head_scale);
+      }
+    }
     AlgoConfig ac;
     ac.kind = GetParam();
     auto algo = MakeAlgorithm(ac, mc);
@@ -361,6 +373,52 @@ TEST_P(AllAlgorithmsTest, PaddingIsNeutral) {
   const double with_pads = LossOf(padded, mc);
   const double without = LossOf(DropPads(padded, 3), mc);
   EXPECT_NEAR(with_pads, without, 1e-5 * std::max(1.0, std::abs(without)));
+}
+
+// `in`'s agents (all real) spread over the slots of `pattern` (true = the
+// next real agent, false = a zero pad with only action 0 legal).
+data::Batch InterleavePads(const data::Batch& in,
+                           const std::vector<bool>& pattern) {
+  data::Batch out;
+  const int b = in.batch_size, t = in.seq_len, n = in.num_agents,
+            o = in.obs_width, a = in.num_actions;
+  const int slots = static_cast<int>(pattern.size());
+  out.Resize(b, t, slots, o, a);
+  for (int s = 0; s < b * t; ++s) {
+    for (int k = 0, i = 0; k < slots; ++k) {
+      const size_t dst = static_cast<size_t>(s) * slots + k;
+      out.legal[dst * a] = 1;  // a pad: only action 0, zero obs, mask 0
+      if (!pattern[k]) continue;
+      const size_t src = static_cast<size_t>(s) * n + i++;
+      out.actions[dst] = in.actions[src];
+      out.rewards[dst] = in.rewards[src];
+      out.agent_mask[dst] = in.agent_mask[src];
+      std::copy_n(&in.obs[src * o], o, &out.obs[dst * o]);
+      std::copy_n(&in.legal[src * a], a, &out.legal[dst * a]);
+    }
+  }
+  out.terminated = in.terminated;
+  out.truncated = in.truncated;
+  out.num_valid_agents = in.num_valid_agents;
+  out.task_index = in.task_index;
+  return out;
+}
+
+// Pads anywhere among the real agents, as the per-update shuffle of all
+// N_max slots puts them, do not change the loss: it equals the loss of the
+// real agents alone in the same order.
+TEST_P(AllAlgorithmsTest, PaddingIsNeutralWhereverThePadsAre) {
+  const ModelConfig mc = Model();
+  data::Batch compact =
+      RandomBatch(6, 5, 3, 3, mc.obs_width, mc.num_actions, 31);
+  const double without = LossOf(compact, mc, 100.f);
+  for (const std::vector<bool>& pattern : std::vector<std::vector<bool>>{
+           {false, true, false, true, true, false},
+           {true, false, false, true, false, true},
+           {false, false, false, true, true, true}}) {
+    EXPECT_NEAR(LossOf(InterleavePads(compact, pattern), mc, 100.f), without,
+                1e-5 * std::max(1.0, std::abs(without)));
+  }
 }
 
 // Reordering the sequences of a batch does not change the loss (batch-axis

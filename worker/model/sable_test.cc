@@ -5,6 +5,10 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
+
+#include "envs/common/rng.h"
+
 namespace mtmarl::model {
 namespace {
 
@@ -287,6 +291,76 @@ TEST(SableNetTest, InterleavedPadsTrainWhatExecutionRuns) {
                     .item<double>(),
                 1e-5)
           << "t " << t << " agent " << i << " slot " << k;
+    }
+  }
+}
+
+// Pads never reach real agents: under any placement of the pads among the
+// real agents (what the per-update shuffle of all N_max slots produces),
+// every real agent's logits and Q values equal those of the same real agents
+// without pads, in the same relative order: a pad's zero observation and
+// zero token give it zero keys, values and gates in every retention (encoder,
+// decoder self and cross), decay is per env step, and the next real agent's
+// token skips it. Checked with 2 blocks, resets, whole-window and chunked
+// retention. Negative control: a pad marked real (the "no masking"
+// ablation) gets an action token and does change the real agents.
+TEST(SableNetTest, PadsNeverReachRealAgentsWhereverTheShufflePutsThem) {
+  ModelConfig c = SmallConfig();
+  for (int chunk : {0, 1}) {
+    c.chunk_steps = chunk;
+    SableNet net(c);
+    net->Initialize(41);
+    {
+      // Heads of order-1 outputs (the 0.01 init makes them ~1e-2), so the
+      // tolerances below are strict relative to the values.
+      torch::NoGradGuard g;
+      net->policy_head->out->weight.mul_(100);
+      net->q_head->out->weight.mul_(100);
+    }
+    const int64_t b = 3, t_len = 5, n = 3, slots = 7;
+    SableInputs compact = RandomWindow(b, t_len, n, c, 43);
+    compact.resets[1][3] = 1;
+    torch::NoGradGuard guard;
+    SableOutput ref = net->Forward(compact);
+    Rng rng(45);
+    for (int trial = 0; trial < 6; ++trial) {
+      std::vector<bool> pattern(slots, false);
+      std::fill(pattern.begin(), pattern.begin() + n, true);
+      std::shuffle(pattern.begin(), pattern.end(), rng);
+      SableInputs padded = InterleavePads(compact, pattern);
+      SableOutput out = net->Forward(padded);
+      int64_t i = 0;
+      for (int64_t k = 0; k < slots; ++k) {
+        if (!pattern[k]) continue;
+        EXPECT_LT((out.logits.select(2, k) - ref.logits.select(2, i))
+                      .abs()
+                      .max()
+                      .item<double>(),
+                  1e-5)
+            << "chunk " << chunk << " trial " << trial << " slot " << k;
+        EXPECT_LT((out.q_raw.select(2, k) - ref.q_raw.select(2, i))
+                      .abs()
+                      .max()
+                      .item<double>(),
+                  1e-5);
+        ++i;
+      }
+      if (trial == 0) {
+        // A pad that is not masked is not invisible (the test can fail).
+        SableInputs unmasked = padded;
+        unmasked.agent_mask.fill_(1.0);
+        SableOutput bad = net->Forward(unmasked);
+        double diff = 0;
+        for (int64_t k = 0, j = 0; k < slots; ++k) {
+          if (!pattern[k]) continue;
+          diff = std::max(diff,
+                          (bad.logits.select(2, k) - ref.logits.select(2, j++))
+                              .abs()
+                              .max()
+                              .item<double>());
+        }
+        EXPECT_GT(diff, 1e-3);  // 100x the tolerance of the checks above
+      }
     }
   }
 }
