@@ -123,6 +123,7 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
         {"balanced_batching", VType::kBool, true},
         // Optional (no default, so files without them keep their job ids).
         {"agent_id", VType::kBool, nullptr},
+        {"obs_standardisation", VType::kBool, nullptr},
         {"task_sampling",
          VType::kString,
          nullptr,

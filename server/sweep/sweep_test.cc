@@ -347,13 +347,15 @@ dataset: {rollouts: 10}
       ExpandedSweep mixes,
       ParseAndExpandSweep(base +
                               "ablations: {task_sampling: [balanced, one_task, "
-                              "proportional], agent_id: true}\n",
+                              "proportional], agent_id: true, "
+                              "obs_standardisation: true}\n",
                           "m.yaml", Catalog()));
   ASSERT_EQ(mixes.cells.size(), 3u);
   std::set<std::string> seen;
   for (const auto& cell : mixes.cells) {
     seen.insert(cell.params["ablations"]["task_sampling"].get<std::string>());
     EXPECT_EQ(cell.params["ablations"]["agent_id"], true);
+    EXPECT_EQ(cell.params["ablations"]["obs_standardisation"], true);
   }
   EXPECT_EQ(seen.size(), 3u);
   EXPECT_THAT(

@@ -6,8 +6,8 @@ find_package(CLI11 REQUIRED)
 
 # Storage layer and statistics (no env dependency).
 mtmarl_cc_library(NAME mtmarl_data_store
-  SRCS zarr.cc dataset.cc stats.cc
-  HDRS zarr.h dataset.h stats.h batch.h
+  SRCS zarr.cc dataset.cc stats.cc obs_standardise.cc
+  HDRS zarr.h dataset.h stats.h batch.h obs_standardise.h
   DEPS mtmarl_common absl::str_format zstd::libzstd_shared OpenSSL::Crypto
        nlohmann_json::nlohmann_json)
 

@@ -280,6 +280,12 @@ absl::StatusOr<std::unique_ptr<Sampler>> Sampler::Create(
   s->layout_ = std::make_unique<envs::FamilyLayout>(std::move(layout).value());
   for (auto& td : s->tasks_) td->layout_index = s->layout_->IndexOf(td->task);
 
+  if (config.obs_standardisation.enabled() &&
+      config.obs_standardisation.width() != s->layout_->obs_width()) {
+    return bad(absl::StrCat("obs_standardisation has ",
+                            config.obs_standardisation.width(),
+                            " features, the layout ", s->layout_->obs_width()));
+  }
   s->cache_ = std::make_unique<Cache>();
   s->cache_->budget = config.cache_bytes;
   s->window_rng_.Seed(config.seed, 0);
@@ -400,7 +406,8 @@ namespace {
 // Writes window rows (native, in `sc`) of a task into slot b of `out`, with
 // output slot k holding source agent perm[k] (>= n: a padded slot).
 void WriteWindow(const envs::FamilyLayout& layout, int layout_index, int n,
-                 int o, int a, bool mask_padding, const Scratch& sc,
+                 int o, int a, bool mask_padding,
+                 const ObsStandardisation& standardise, const Scratch& sc,
                  const int* perm, Batch* out, int b) {
   const int T = out->seq_len, N = out->num_agents, O = out->obs_width,
             A = out->num_actions;
@@ -417,6 +424,7 @@ void WriteWindow(const envs::FamilyLayout& layout, int layout_index, int n,
             layout_index, src,
             absl::MakeConstSpan(sc.obs.data() + native * o, o),
             absl::MakeSpan(orow, O));
+        if (standardise.enabled()) standardise.ApplyRow(orow);
         std::memcpy(lrow, sc.legal.data() + native * a, a);
         std::fill(lrow + a, lrow + A, uint8_t{0});
         out->actions[slot] = sc.actions[native];
@@ -437,6 +445,42 @@ void WriteWindow(const envs::FamilyLayout& layout, int layout_index, int n,
 }
 
 }  // namespace
+
+absl::StatusOr<ObsStandardisation> Sampler::ComputeObsStandardisation(
+    int64_t max_rows_per_task) {
+  if (max_rows_per_task < 1)
+    return absl::InvalidArgumentError("max_rows_per_task must be >= 1");
+  const int O = layout_->obs_width();
+  ObsStatsAccumulator acc(O);
+  std::vector<float> native, padded(O);
+  for (int m = 0; m < num_tasks(); ++m) {
+    const TaskData& td = *tasks_[m];
+    acc.BeginTask();
+    native.resize(static_cast<size_t>(td.n) * td.o);
+    const int64_t stride = std::max<int64_t>(
+        1, (td.selected_rows + max_rows_per_task - 1) / max_rows_per_task);
+    int64_t k = 0;  // index over the selected rows
+    for (int j : td.rollouts) {
+      const CheckpointStats& c = td.reader->manifest().checkpoints[j];
+      // Rows k in this rollout with k % stride == 0.
+      int64_t first = (stride - k % stride) % stride;
+      for (int64_t r = first; r < c.timesteps; r += stride) {
+        RETURN_IF_ERROR(CopyRows(m, kObservations, c.first_row + r, 1,
+                                 reinterpret_cast<uint8_t*>(native.data())));
+        for (int i = 0; i < td.n; ++i) {
+          layout_->PadObservation(
+              td.layout_index, i,
+              absl::MakeConstSpan(native.data() + static_cast<size_t>(i) * td.o,
+                                  td.o),
+              absl::MakeSpan(padded));
+          acc.AddRow(padded.data());
+        }
+      }
+      k += c.timesteps;
+    }
+  }
+  return acc.Finish(0, layout_->with_agent_id() ? layout_->max_agents() : 0);
+}
 
 absl::Status Sampler::ReadWindow(int task, int64_t start, Batch* out,
                                  int slot) {
@@ -477,7 +521,7 @@ absl::Status Sampler::ReadWindow(int task, int64_t start, Batch* out,
   RETURN_IF_ERROR(CopyRows(task, kTerminated, start, T, sc.term.data()));
   RETURN_IF_ERROR(CopyRows(task, kTruncated, start, T, sc.trunc.data()));
   WriteWindow(*layout_, td.layout_index, td.n, td.o, td.a, config_.mask_padding,
-              sc, identity.data(), out, slot);
+              config_.obs_standardisation, sc, identity.data(), out, slot);
   out->task_index[slot] = task;
   out->num_valid_agents[slot] = td.n;
   out->start_row[slot] = start;
@@ -566,7 +610,8 @@ absl::Status Sampler::Fill(Batch* out) {
       shuffle_prefix(td.n);
     }
     WriteWindow(*layout_, td.layout_index, td.n, td.o, td.a,
-                config_.mask_padding, sc, perm_.data(), out, b);
+                config_.mask_padding, config_.obs_standardisation, sc,
+                perm_.data(), out, b);
     out->task_index[b] = m;
     out->num_valid_agents[b] = td.n;
     out->start_row[b] = start;

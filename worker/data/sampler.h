@@ -63,6 +63,7 @@
 #include "worker/data/batch.h"
 #include "worker/data/collect.h"
 #include "worker/data/dataset.h"
+#include "worker/data/obs_standardise.h"
 
 namespace mtmarl::data {
 
@@ -94,6 +95,10 @@ struct SamplerConfig {
   LayoutScope layout_scope = LayoutScope::kFamily;
   std::vector<std::string> extra_layout_tasks;
 
+  // z-scores applied to real agents' rows (pads stay zero); empty = off.
+  // Its width must be the layout's obs width. See ComputeObsStandardisation.
+  ObsStandardisation obs_standardisation;
+
   int prefetch = 2;                        // batches ahead; 0 = fill in Next()
   int64_t cache_bytes = int64_t{4} << 30;  // decoded-chunk cache (zstd data)
 
@@ -124,6 +129,13 @@ class Sampler {
   // with the window of task `task` starting at dataset row `start`, in agent
   // order (no permutation). For tests and inspection tools.
   absl::Status ReadWindow(int task, int64_t start, Batch* out, int slot);
+
+  // Per-feature mean / std of the padded observations of the real agents,
+  // over up to `max_rows_per_task` evenly spaced rows of each task's selected
+  // rollouts, tasks weighted equally; agent-id columns are left as they are.
+  // Reads the data as stored (without config().obs_standardisation).
+  absl::StatusOr<ObsStandardisation> ComputeObsStandardisation(
+      int64_t max_rows_per_task = 50000);
 
   const SamplerConfig& config() const { return config_; }
   const envs::FamilyLayout& layout() const { return *layout_; }

@@ -165,6 +165,79 @@ TEST_F(SamplerTest, OneTaskPerUpdateFillsTheBatchFromOneUniformTask) {
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("one_task")));
 }
 
+// Observation standardisation: statistics of the padded real-agent rows of
+// every task, tasks weighted equally (checked against a direct pass over all
+// rows), id columns untouched; the sampler applies them to real rows only,
+// so pads stay exactly zero and the windows are the same.
+TEST_F(SamplerTest, ObsStandardisationZScoresRealRowsOnly) {
+  SamplerConfig c = Config();
+  const std::vector<std::string> tasks = {"toy/a", "toy/b", "toy/c"};
+  ASSERT_OK_AND_ASSIGN(auto raw, Sampler::Create(c, Dirs(tasks)));
+  ASSERT_OK_AND_ASSIGN(ObsStandardisation st,
+                       raw->ComputeObsStandardisation(1 << 20));
+  const int O = raw->layout().obs_width(), N = raw->layout().max_agents();
+  ASSERT_EQ(st.width(), O);
+  // Direct: per task mean of every feature over all rows and agents, then
+  // the mean over tasks; the mixture's second moment likewise.
+  std::vector<double> mean(O, 0), m2(O, 0);
+  for (int m = 0; m < 3; ++m) {
+    auto r = DatasetReader::Open(dirs_->at(tasks[m]));
+    ASSERT_TRUE(r.ok());
+    const DatasetManifest& man = (*r)->manifest();
+    std::vector<float> all(man.timesteps * man.num_agents * man.obs_dim);
+    ASSERT_OK(
+        (*r)->array(kObservations).ReadRows(0, man.timesteps, all.data()));
+    std::vector<double> sum(O, 0), sq(O, 0);
+    std::vector<float> row(O);
+    const int64_t count = man.timesteps * man.num_agents;
+    for (int64_t k = 0; k < count; ++k) {
+      raw->layout().PadObservation(
+          raw->layout().IndexOf(&raw->task(m)), k % man.num_agents,
+          absl::MakeConstSpan(all.data() + k * man.obs_dim, man.obs_dim),
+          absl::MakeSpan(row));
+      for (int f = 0; f < O; ++f) sum[f] += row[f], sq[f] += row[f] * row[f];
+    }
+    for (int f = 0; f < O; ++f) {
+      mean[f] += sum[f] / count / 3;
+      m2[f] += sq[f] / count / 3;
+    }
+  }
+  for (int f = 0; f < O; ++f) {
+    if (f < N) {  // agent-id columns are left as they are
+      EXPECT_EQ(st.mean[f], 0.f);
+      EXPECT_EQ(st.stddev[f], 1.f);
+      continue;
+    }
+    EXPECT_NEAR(st.mean[f], mean[f], 1e-4) << f;
+    const double sd = std::sqrt(std::max(0.0, m2[f] - mean[f] * mean[f]));
+    EXPECT_NEAR(st.stddev[f], sd > 1e-6 ? sd : 1.0, 1e-4) << f;
+  }
+
+  SamplerConfig cs = c;
+  cs.obs_standardisation = st;
+  ASSERT_OK_AND_ASSIGN(auto scaled, Sampler::Create(cs, Dirs(tasks)));
+  Batch x, y;
+  ASSERT_OK(raw->Next(&x));
+  ASSERT_OK(scaled->Next(&y));
+  ASSERT_EQ(x.start_row, y.start_row);
+  int pads = 0;
+  for (size_t slot = 0; slot < x.agent_mask.size(); ++slot) {
+    const float* a = x.obs.data() + slot * O;
+    const float* b = y.obs.data() + slot * O;
+    for (int f = 0; f < O; ++f) {
+      const float want =
+          x.agent_mask[slot] ? (a[f] - st.mean[f]) / st.stddev[f] : 0.f;
+      ASSERT_FLOAT_EQ(b[f], want) << "slot " << slot << " feature " << f;
+    }
+    pads += x.agent_mask[slot] == 0;
+  }
+  EXPECT_GT(pads, 0);  // toy/c (1 agent) and toy/a (2) are padded to 3
+  cs.obs_standardisation.mean.pop_back();
+  EXPECT_THAT(Sampler::Create(cs, Dirs(tasks)).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("obs_standardisation")));
+}
+
 // Reads the native rows of a window straight from the dataset.
 struct Native {
   std::vector<float> obs;

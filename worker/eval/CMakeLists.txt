@@ -3,7 +3,8 @@ find_package(CLI11 REQUIRED)
 mtmarl_cc_library(NAME mtmarl_eval TORCH
   SRCS evaluator.cc
   HDRS evaluator.h
-  DEPS mtmarl_trainer mtmarl_algos mtmarl_model mtmarl_envs mtmarl_common)
+  DEPS mtmarl_trainer mtmarl_algos mtmarl_model mtmarl_envs mtmarl_data_store
+       mtmarl_common)
 
 mtmarl_cc_binary(NAME mteval TORCH SRCS mteval.cc DEPS mtmarl_eval CLI11::CLI11)
 

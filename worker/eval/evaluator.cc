@@ -181,6 +181,12 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
   }
   if (options.episodes <= 0)
     return absl::InvalidArgumentError("episodes must be > 0");
+  const data::ObsStandardisation& standardise = options.obs_standardisation;
+  if (standardise.enabled() && standardise.width() != layout.obs_width()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("observation standardisation has ", standardise.width(),
+                     " features, the layout ", layout.obs_width()));
+  }
   const bool wants_q = rule == algos::ActionRule::kGreedyQ;
   if (wants_q ? mc.q_head == model::QHeadKind::kNone : !mc.policy_head) {
     return absl::InvalidArgumentError(absl::StrCat(
@@ -209,6 +215,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
   TaskEvalResult res;
   res.task = task.name;
   res.action_rule = algos::ActionRuleName(rule);
+  res.obs_standardised = standardise.enabled();
   std::vector<envs::EpisodeInfo> infos;
   c10::InferenceMode inference_mode;  // cheaper than NoGradGuard per op
   for (int first = 0; first < total; first += wave) {
@@ -233,6 +240,12 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
                               absl::MakeSpan(rewards), absl::MakeSpan(team),
                               absl::MakeSpan(term),    absl::MakeSpan(trunc)};
     vec->ResetAll(bufs);
+    // With standardisation the network reads a standardised copy (the env
+    // writes only the native features each step, so `obs` stays raw); pads
+    // stay zero.
+    std::vector<float> std_obs;
+    if (standardise.enabled()) std_obs.assign(obs.size(), 0.f);
+    const std::vector<float>& net_obs = standardise.enabled() ? std_obs : obs;
     model::SableState state;
     if (fast) {
       exec->Reset(e);
@@ -251,6 +264,15 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
             task.name, ": episodes did not end within ", max_steps, " steps"));
       }
       const int ea = static_cast<int>(active.size());
+      if (standardise.enabled()) {
+        for (int b : active) {
+          for (int i = 0; i < n; ++i) {
+            const size_t row = (static_cast<size_t>(b) * n_max + i) * o;
+            std::copy_n(obs.data() + row, o, std_obs.data() + row);
+            standardise.ApplyRow(std_obs.data() + row);
+          }
+        }
+      }
       if (fast) {
         // Same draws in the same order as the reference path below.
         if (exec_rule == model::ExecActionRule::kSamplePolicy) {
@@ -258,7 +280,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
           for (float& u : uniforms) u = static_cast<float>(1.0 - rng.Uniform());
         }
         model::ExecStepIo io;
-        io.obs = obs.data();
+        io.obs = net_obs.data();
         io.obs_row_stride = static_cast<int64_t>(n_max) * o;
         io.legal = masks.data();
         io.legal_row_stride = static_cast<int64_t>(n_max) * a;
@@ -268,7 +290,7 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
         io.action_row_stride = n_max;
         exec->Step(io, exec_rule);
       } else {
-        StepReference(net, rule, device, obs, masks, active, n, n_max, o, a,
+        StepReference(net, rule, device, net_obs, masks, active, n, n_max, o, a,
                       rng, &uniforms, &state, &actions);
       }
       vec->Step(actions, bufs);
@@ -369,6 +391,13 @@ absl::StatusOr<EvalReport> EvaluateCheckpoint(
           info.meta[kMetaReferenceReturns].get<std::map<std::string, double>>();
     }
     for (const auto& [k, v] : config.reference_returns) refs[k] = v;
+    EvalOptions options = config.options;
+    if (info.meta.contains(kMetaObsStandardisation)) {
+      ASSIGN_OR_RETURN(
+          options.obs_standardisation,
+          data::ObsStandardisation::FromJson(info.meta[kMetaObsStandardisation],
+                                             layout.obs_width()));
+    }
     // Every reference is checked before any episode runs (no partial report).
     for (const std::string& name : names) {
       auto it = refs.find(name);
@@ -386,7 +415,7 @@ absl::StatusOr<EvalReport> EvaluateCheckpoint(
       auto it = refs.find(name);
       ASSIGN_OR_RETURN(
           TaskEvalResult r,
-          EvaluateTask(*net, rule, layout, *task, config.options,
+          EvaluateTask(*net, rule, layout, *task, options,
                        it == refs.end() ? NAN : it->second, progress));
       report.mean_return += r.mean_return / names.size();
       if (std::isfinite(r.normalised_return)) {
@@ -427,7 +456,8 @@ nlohmann::json TaskEvalResultToJson(const TaskEvalResult& r,
                       {"mean_connections", Num(r.mean_connections)},
                       {"mean_percent_eaten", Num(r.mean_percent_eaten)},
                       {"seconds", r.seconds},
-                      {"action_rule", r.action_rule}};
+                      {"action_rule", r.action_rule},
+                      {"obs_standardised", r.obs_standardised}};
   if (with_episodes) {
     j["returns"] = r.returns;
     j["lengths"] = r.lengths;

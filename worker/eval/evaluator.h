@@ -32,6 +32,7 @@
 #include "envs/core/task.h"
 #include "nlohmann/json.hpp"
 #include "worker/algos/algo_config.h"
+#include "worker/data/obs_standardise.h"
 
 namespace mtmarl::model {
 class SableNetImpl;
@@ -61,6 +62,10 @@ struct EvalOptions {
   // tables, fused loops; same maths). false = the net's recurrent API
   // (always used on other devices); kept for tests and benchmarks.
   bool fast_cpu_path = true;
+  // z-scores of the training datasets (checkpoint meta
+  // kMetaObsStandardisation), applied to the real agents' observation rows
+  // before the network sees them; empty = off.
+  data::ObsStandardisation obs_standardisation;
 };
 
 struct TaskEvalResult {
@@ -78,6 +83,7 @@ struct TaskEvalResult {
   std::vector<int> lengths;
   double seconds = 0;
   std::string action_rule;
+  bool obs_standardised = false;  // EvalOptions::obs_standardisation applied
 };
 
 struct EvalReport {
@@ -130,6 +136,8 @@ inline constexpr char kMetaLayoutTasks[] = "layout_tasks";
 inline constexpr char kMetaWithAgentId[] = "with_agent_id";
 inline constexpr char kMetaTrainTasks[] = "train_tasks";
 inline constexpr char kMetaReferenceReturns[] = "reference_returns";
+// {"mean": [...], "std": [...]} when trained with standardise_obs.
+inline constexpr char kMetaObsStandardisation[] = "obs_standardisation";
 
 // Rebuilds the family layout recorded in a checkpoint's meta.
 absl::StatusOr<envs::FamilyLayout> LayoutFromMeta(const nlohmann::json& meta);

@@ -11,6 +11,8 @@
 #include "envs/common/file_util.h"
 #include "envs/common/status_matchers.h"
 #include "worker/data/collect.h"
+#include "worker/data/obs_standardise.h"
+#include "worker/eval/evaluator.h"
 #include "worker/model/sable.h"
 #include "worker/train/run_training.h"
 #include "worker/train/trainer.h"
@@ -121,6 +123,40 @@ TEST_P(SamplerResumeTest, ResumeIsBitIdentical) {
     if (!torch::equal(item.value(), pk[item.key()])) changed = true;
   }
   EXPECT_TRUE(changed);
+}
+
+// standardise_obs: the training datasets' z-scores are stored in the
+// checkpoint and EvaluateCheckpoint applies them; without the switch there
+// are none.
+TEST_F(SamplerResumeTest, ObsStandardisationIsStoredAndAppliedAtEvaluation) {
+  for (bool on : {false, true}) {
+    TrainJobConfig cfg =
+        Job(algos::AlgorithmKind::kBc, *root_ + "/std" + std::to_string(on),
+            *root_ + "/data", 2);
+    cfg.standardise_obs = on;
+    ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(cfg, nullptr, StopToken()));
+    ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
+                         ReadCheckpointInfo(r.last_checkpoint));
+    EXPECT_EQ(info.meta.contains(eval::kMetaObsStandardisation), on);
+    if (on) {
+      ASSERT_OK_AND_ASSIGN(
+          data::ObsStandardisation st,
+          data::ObsStandardisation::FromJson(
+              info.meta[eval::kMetaObsStandardisation], info.model.obs_width));
+      // LBF's features vary: not the identity.
+      bool moved = false;
+      for (int f = 0; f < st.width(); ++f)
+        moved |= st.mean[f] != 0.f || st.stddev[f] != 1.f;
+      EXPECT_TRUE(moved);
+    }
+    eval::EvalJobConfig ec;
+    ec.checkpoint = r.last_checkpoint;
+    ec.device = "cpu";
+    ec.options.episodes = 2;
+    ASSERT_OK_AND_ASSIGN(eval::EvalReport rep, eval::EvaluateCheckpoint(ec));
+    ASSERT_EQ(rep.tasks.size(), 1u);
+    EXPECT_EQ(rep.tasks[0].obs_standardised, on);
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Algorithms, SamplerResumeTest,

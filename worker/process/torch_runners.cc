@@ -132,6 +132,9 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   if (ab.contains("task_sampling")) j["task_sampling"] = ab["task_sampling"];
   // Agent-id one-hot: off unless the sweep asks (the paper feeds no ids).
   if (ab.contains("agent_id")) j["with_agent_id"] = ab["agent_id"];
+  // Feature z-scores from the training datasets (off unless asked).
+  if (ab.contains("obs_standardisation"))
+    j["standardise_obs"] = ab["obs_standardisation"];
   // Datasets: one input per train task.
   json dirs = json::array();
   json refs = json::object();

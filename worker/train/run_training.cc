@@ -145,6 +145,12 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                {"dataset_dirs", config.dataset_dirs}};
 
   std::unique_ptr<BatchSource> source;
+  data::ObsStandardisation standardise;
+  if (config.standardise_obs && run.source_factory) {
+    return absl::InvalidArgumentError(
+        "standardise_obs needs the dataset sampler (its statistics come from "
+        "the training datasets)");
+  }
   if (run.source_factory) {
     ASSIGN_OR_RETURN(source, run.source_factory(config, layout));
     opts.permute_in_trainer = !run.source_permutes;
@@ -169,6 +175,16 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
     ASSIGN_OR_RETURN(sc.task_sampling,
                      data::ParseTaskSampling(config.task_sampling));
     sc.mask_padding = config.mask_padding;
+    if (config.standardise_obs) {
+      // Statistics from the data as stored, then a sampler that applies them.
+      data::SamplerConfig raw = sc;
+      raw.prefetch = 0;
+      ASSIGN_OR_RETURN(auto stats_sampler,
+                       data::Sampler::Create(raw, config.dataset_dirs));
+      ASSIGN_OR_RETURN(standardise, stats_sampler->ComputeObsStandardisation());
+      sc.obs_standardisation = standardise;
+      opts.meta[eval::kMetaObsStandardisation] = standardise.ToJson();
+    }
     ASSIGN_OR_RETURN(auto sampler,
                      data::Sampler::Create(sc, config.dataset_dirs));
     if (sampler->layout().obs_width() != layout.obs_width() ||
@@ -195,6 +211,7 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                               Metrics* metrics) -> absl::StatusOr<double> {
     eval::EvalOptions eo;
     eo.episodes = config.train.eval_episodes;
+    eo.obs_standardisation = standardise;
     eo.seed = config.train.seed * 1000003ULL + static_cast<uint64_t>(step);
     double sum = 0, norm_sum = 0;
     bool all_refs = true;

@@ -152,7 +152,7 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
       "algorithm",    "model",         "train",
       "out_dir",      "with_agent_id", "reference_returns",
       "quality",      "max_rollouts",  "balance_tasks",
-      "mask_padding", "task_sampling"};
+      "mask_padding", "task_sampling", "standardise_obs"};
   if (auto s = CheckKeys(j, kKeys, "job config"); !s.ok()) return s;
   TrainJobConfig c;
   try {
@@ -201,6 +201,7 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j) {
           c.task_sampling + "'");
     }
     c.mask_padding = j.value("mask_padding", c.mask_padding);
+    c.standardise_obs = j.value("standardise_obs", c.standardise_obs);
     if (j.contains("reference_returns")) {
       c.reference_returns =
           j.at("reference_returns").get<std::map<std::string, double>>();
@@ -262,6 +263,7 @@ nlohmann::json TrainJobConfigToJson(const TrainJobConfig& c) {
                         {"max_rollouts", c.max_rollouts},
                         {"task_sampling", c.task_sampling},
                         {"mask_padding", c.mask_padding},
+                        {"standardise_obs", c.standardise_obs},
                         {"reference_returns", c.reference_returns}};
 }
 

@@ -69,6 +69,11 @@ struct TrainJobConfig {
   // key `balance_tasks: false` means the paper's ablation, "one_task".
   std::string task_sampling = "balanced";
   bool mask_padding = true;  // false: the masking ablation
+  // z-score every observation feature with the mean / std of the training
+  // datasets (stored in the checkpoint, applied at evaluation). Off: the
+  // paper's "standardised per environment" read as one common layout per
+  // env only (worker/data/obs_standardise.h).
+  bool standardise_obs = false;
   // Reference returns for normalised scores (per task name); optional.
   std::map<std::string, double> reference_returns;
 };
