@@ -124,6 +124,7 @@ const std::vector<KeySpec>& SectionSpec(const std::string& section) {
         // Optional (no default, so files without them keep their job ids).
         {"agent_id", VType::kBool, nullptr},
         {"obs_standardisation", VType::kBool, nullptr},
+        {"zero_token_after_pad", VType::kBool, nullptr},
         {"task_sampling",
          VType::kString,
          nullptr,

@@ -75,7 +75,8 @@ nlohmann::json ModelConfigToJson(const ModelConfig& c) {
                         {"value_max", c.value_max},
                         {"hl_gauss_sigma_ratio", c.hl_gauss_sigma_ratio},
                         {"ffn_zero_init", c.ffn_zero_init},
-                        {"chunk_steps", c.chunk_steps}};
+                        {"chunk_steps", c.chunk_steps},
+                        {"zero_token_after_pad", c.zero_token_after_pad}};
 }
 
 absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
@@ -83,10 +84,11 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
     return absl::InvalidArgumentError("model config must be a JSON object");
   }
   static const std::set<std::string> kKeys = {
-      "obs_width",     "num_actions",   "embed_dim",   "num_heads",
-      "num_blocks",    "decay_scaling", "policy_head", "q_head",
-      "hl_gauss_bins", "value_min",     "value_max",   "hl_gauss_sigma_ratio",
-      "ffn_zero_init", "chunk_steps"};
+      "obs_width",     "num_actions", "embed_dim",
+      "num_heads",     "num_blocks",  "decay_scaling",
+      "policy_head",   "q_head",      "hl_gauss_bins",
+      "value_min",     "value_max",   "hl_gauss_sigma_ratio",
+      "ffn_zero_init", "chunk_steps", "zero_token_after_pad"};
   for (const auto& [key, value] : j.items()) {
     if (!kKeys.count(key)) {
       return absl::InvalidArgumentError(
@@ -114,6 +116,8 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
         j.value("hl_gauss_sigma_ratio", c.hl_gauss_sigma_ratio);
     c.ffn_zero_init = j.value("ffn_zero_init", c.ffn_zero_init);
     c.chunk_steps = j.value("chunk_steps", c.chunk_steps);
+    c.zero_token_after_pad =
+        j.value("zero_token_after_pad", c.zero_token_after_pad);
   } catch (const nlohmann::json::exception& e) {
     return absl::InvalidArgumentError(
         absl::StrCat("model config: wrong value type: ", e.what()));

@@ -56,6 +56,11 @@ struct ModelConfig {
   // the largest divisor c of T with c*N <= 256 (chunkwise form, same maths,
   // O(T c N^2) memory instead of O(T^2 N^2)).
   int chunk_steps = 0;
+  // Ablation only (measures the decoder-token fix): true = the rule before
+  // 2026-12-20, a real agent right after a padded slot gets an all-zero
+  // token instead of the previous real agent's action. Training only;
+  // execution always feeds the previous real agent's action.
+  bool zero_token_after_pad = false;
 };
 
 absl::Status ValidateModelConfig(const ModelConfig& config);

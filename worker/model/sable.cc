@@ -225,10 +225,22 @@ torch::Tensor SableNetImpl::QValues(const torch::Tensor& u,
 
 torch::Tensor ShiftedActionTokens(const torch::Tensor& actions,
                                   const torch::Tensor& agent_mask,
-                                  torch::Tensor* valid) {
+                                  torch::Tensor* valid, bool zero_after_pad) {
   const int64_t b = actions.size(0), t_len = actions.size(1),
                 n = actions.size(2);
   auto real = agent_mask > 0;
+  if (zero_after_pad) {
+    // Plain shift, zeroed where the slot or the slot before it is a pad.
+    auto prev = torch::cat({torch::full({b, t_len, 1}, -1, actions.options()),
+                            actions.slice(2, 0, n - 1)},
+                           2);
+    auto prev_real = torch::cat(
+        {torch::ones({b, t_len, 1}, real.options()), real.slice(2, 0, n - 1)},
+        2);
+    auto ok = real.logical_and(prev_real);
+    if (valid != nullptr) *valid = ok.to(agent_mask.dtype());
+    return (prev + 1).clamp_min(0).masked_fill(ok.logical_not(), 0);
+  }
   auto slot = torch::arange(n, actions.options()).view({1, 1, n});
   // The last real slot <= i, then shifted: the last real slot < i (-1: none).
   auto last = std::get<0>(torch::cummax(
@@ -268,9 +280,10 @@ SableOutput SableNetImpl::Forward(const SableInputs& in, bool need_policy,
   // Shifted action tokens (see ShiftedActionTokens): real agents get the
   // previous real agent's action whatever pads lie between them.
   torch::Tensor valid;
-  auto token = ShiftedActionTokens(in.actions,
-                                   in.agent_mask.to(in.obs.options()), &valid)
-                   .reshape({b, c});
+  auto token =
+      ShiftedActionTokens(in.actions, in.agent_mask.to(in.obs.options()),
+                          &valid, config_.zero_token_after_pad)
+          .reshape({b, c});
   valid = valid.reshape({b, c});
 
   auto u = dec_norm(Gelu(EmbedTokens(token, valid)));

@@ -52,9 +52,12 @@ struct SableInputs {
 // every slot with agent_mask > 0; padded slots get 0 and *valid = 0 there
 // (their embedding is zeroed). With agent_mask all ones this is the plain
 // shift of og-marl Oryx.
+// zero_after_pad: the pre-2026-12-20 rule (ModelConfig::zero_token_after_pad,
+// an ablation): a real agent whose previous slot is a pad gets a zero token.
 torch::Tensor ShiftedActionTokens(const torch::Tensor& actions,
                                   const torch::Tensor& agent_mask,
-                                  torch::Tensor* valid);
+                                  torch::Tensor* valid,
+                                  bool zero_after_pad = false);
 
 struct SableOutput {
   torch::Tensor logits;    // [B, T, N, A] policy logits, illegal = kMaskedValue

@@ -239,6 +239,13 @@ TEST(SableNetTest, RealAgentsAfterPadsGetThePreviousRealAgentsAction) {
       }
     }
   }
+  // The ablation switch restores the old rule: zero after a pad.
+  auto old_rule =
+      ShiftedActionTokens(padded.actions, padded.agent_mask, &valid, true);
+  EXPECT_EQ(old_rule[0][0][1].item<int64_t>(), 0);  // slot 1 follows a pad
+  EXPECT_EQ(valid[0][0][1].item<float>(), 0.f);
+  EXPECT_EQ(old_rule[0][0][5].item<int64_t>(),  // slot 5 follows real slot 4
+            padded.actions[0][0][4].item<int64_t>() + 1);
   // No pads: the plain og-marl shift.
   auto plain = ShiftedActionTokens(compact.actions, compact.agent_mask, &valid);
   EXPECT_TRUE(

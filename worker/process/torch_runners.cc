@@ -107,6 +107,9 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   if (mo.contains("decay_scaling"))
     j["model"]["decay_scaling"] = mo["decay_scaling"];
   if (!ab.value("hl_gauss", true)) j["model"]["q_head"] = "scalar";
+  // Ablation of the decoder-token fix (the old rule: zero after a pad).
+  if (ab.contains("zero_token_after_pad"))
+    j["model"]["zero_token_after_pad"] = ab["zero_token_after_pad"];
   j["train"] = json::object();
   for (const auto& [from, to] :
        std::vector<std::pair<std::string, std::string>>{
