@@ -1,5 +1,6 @@
 // The paper's sweep files (examples/paper/) and the `scales:` override sets.
 #include <filesystem>
+#include <set>
 #include <string>
 
 #include "envs/common/file_util.h"
@@ -198,6 +199,32 @@ TEST(SweepScaleTest, PaperFilesAtPaperScaleHaveThePapersDatasetSizes) {
     }
   }
   EXPECT_GE(files, 15);
+}
+
+// The issue-16 measurement record's sweep files stay valid: the after files
+// have the defaults and three single changes (items 2, 4, 5), the before
+// files the same cells without them.
+TEST(SweepScaleTest, FidelityRecordSweepFilesParse) {
+  ASSERT_OK_AND_ASSIGN(const TaskCatalog* catalog, RegistryTaskCatalog());
+  for (const char* env : {"lbf", "rware"}) {
+    const std::string dir = SourceDir() + "/docs/results/fidelity-cpu/";
+    ASSERT_OK_AND_ASSIGN(std::string after,
+                         ReadFile(dir + env + "-after.yaml"));
+    ASSERT_OK_AND_ASSIGN(std::string before,
+                         ReadFile(dir + env + "-before.yaml"));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep a,
+                         ParseAndExpandSweep(after, "after.yaml", *catalog));
+    ASSERT_OK_AND_ASSIGN(ExpandedSweep b,
+                         ParseAndExpandSweep(before, "before.yaml", *catalog));
+    EXPECT_EQ(a.num_train, 2 * 3 * 4) << env;
+    EXPECT_EQ(b.num_train, 2 * 3) << env;
+    // Same datasets in both runs.
+    std::set<std::string> ca, cb;
+    for (const auto& d : PlanDatasets(a, *catalog)) ca.insert(d.job_id);
+    for (const auto& d : PlanDatasets(b, *catalog)) cb.insert(d.job_id);
+    EXPECT_EQ(ca, cb) << env;
+    EXPECT_FALSE(b.cells[0].params["ablations"].contains("agent_id"));
+  }
 }
 
 }  // namespace
