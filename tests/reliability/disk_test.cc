@@ -43,7 +43,11 @@ std::string SweepYaml(const std::string& name, int rollouts) {
          "\nenv: lbf\nalgorithms: [bc]\nseeds: [0, 1, 2]\n"
          "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
          "dataset: {rollouts: " +
-         std::to_string(rollouts) + ", quality: all}\n";
+         std::to_string(rollouts) +
+         ", quality: all}\n"
+         // One episode per rollout keeps the collect jobs small (the
+         // sweep default is the paper's 128).
+         "collect: {episodes_per_rollout: 1}\n";
 }
 
 // grpc.health.v1.Health/Check of the whole server: "SERVING",
