@@ -324,7 +324,7 @@ void PrintDatasetPlan(Cli& cli, const std::string& text,
     t.AddRow({d.task, d.rollouts, d.episodes_per_rollout,
               d.steps_per_rollout > 0 ? json(d.steps_per_rollout) : json("-"),
               d.episodes > 0 ? json(d.episodes)
-                             : json(">= " + std::to_string(d.rollouts)),
+                             : json(">= " + std::to_string(d.min_episodes)),
               (d.transitions_upper_bound ? "<= " : ">= ") +
                   std::to_string(d.transitions)});
   }

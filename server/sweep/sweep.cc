@@ -40,12 +40,17 @@ std::vector<DatasetPlan> PlanDatasets(const ExpandedSweep& sweep,
         p.value("dataset", nlohmann::json::object()).value("rollouts", 0);
     d.episodes_per_rollout = collect.value("episodes_per_rollout", 128);
     d.steps_per_rollout = collect.value("steps_per_rollout", int64_t{0});
+    const CatalogTask* t = catalog.Find(d.task);
+    const int64_t limit = t != nullptr ? t->time_limit : 0;
     if (d.steps_per_rollout > 0) {
       d.transitions = d.rollouts * d.steps_per_rollout;
+      if (limit > 0) {
+        d.min_episodes =
+            d.rollouts * ((d.steps_per_rollout + limit - 1) / limit);
+      }
     } else {
       d.episodes = static_cast<int64_t>(d.rollouts) * d.episodes_per_rollout;
-      const CatalogTask* t = catalog.Find(d.task);
-      d.transitions = t != nullptr ? d.episodes * t->time_limit : 0;
+      d.transitions = d.episodes * limit;
       d.transitions_upper_bound = true;
     }
     out.push_back(std::move(d));

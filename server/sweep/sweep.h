@@ -101,8 +101,11 @@ struct DatasetPlan {
   int episodes_per_rollout = 0;
   int64_t steps_per_rollout = 0;  // 0 = no step budget
   // Without a step budget: exactly rollouts * episodes_per_rollout. With one
-  // the count is decided while collecting: 0 here.
+  // the count is decided while collecting: 0 here, and min_episodes =
+  // rollouts * ceil(budget / time limit) (no episode is longer than the time
+  // limit; 0 when the catalog has none).
   int64_t episodes = 0;
+  int64_t min_episodes = 0;
   // With a step budget: rollouts * steps_per_rollout, a lower bound (each
   // rollout overshoots by less than one episode). Without one: the upper
   // bound episodes * time limit (0 when the catalog has no time limit).

@@ -185,6 +185,9 @@ TEST(SweepScaleTest, PaperFilesAtPaperScaleHaveThePapersDatasetSizes) {
           EXPECT_EQ(d.rollouts, 50);  // the paper's 50 checkpoints
           EXPECT_EQ(d.episodes_per_rollout, 160);
           EXPECT_EQ(d.transitions, 50 * 160 * 1280);
+          // No Connector episode is longer than G^2 steps.
+          const int g = std::stoi(d.task.substr(d.task.find('/') + 1));
+          EXPECT_EQ(d.min_episodes, 50 * ((204800 + g * g - 1) / (g * g)));
         }
       }
     }
