@@ -45,7 +45,9 @@ std::string SweepYaml(const std::string& name, int rollouts) {
          "dataset: {rollouts: " +
          std::to_string(rollouts) +
          ", quality: all}\n"
-         // Small datasets: the file systems under test are a few MiB.
+         // One episode per rollout keeps the collect jobs small (the
+         // sweep default is the paper's 128; the file systems under test
+         // are a few MiB).
          "collect: {episodes_per_rollout: 1}\n";
 }
 

@@ -107,6 +107,9 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   if (mo.contains("decay_scaling"))
     j["model"]["decay_scaling"] = mo["decay_scaling"];
   if (!ab.value("hl_gauss", true)) j["model"]["q_head"] = "scalar";
+  // Ablation of the decoder-token fix (the old rule: zero after a pad).
+  if (ab.contains("zero_token_after_pad"))
+    j["model"]["zero_token_after_pad"] = ab["zero_token_after_pad"];
   j["train"] = json::object();
   for (const auto& [from, to] :
        std::vector<std::pair<std::string, std::string>>{
@@ -132,6 +135,9 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
   if (ab.contains("task_sampling")) j["task_sampling"] = ab["task_sampling"];
   // Agent-id one-hot: off unless the sweep asks (the paper feeds no ids).
   if (ab.contains("agent_id")) j["with_agent_id"] = ab["agent_id"];
+  // Feature z-scores from the training datasets (off unless asked).
+  if (ab.contains("obs_standardisation"))
+    j["standardise_obs"] = ab["obs_standardisation"];
   // Datasets: one input per train task.
   json dirs = json::array();
   json refs = json::object();
