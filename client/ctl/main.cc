@@ -17,7 +17,9 @@
 #include "CLI/CLI.hpp"
 #include "absl/strings/match.h"
 #include "absl/strings/str_join.h"
+#include "absl/strings/str_replace.h"
 #include "absl/strings/str_split.h"
+#include "absl/strings/strip.h"
 #include "client/ctl/local_cluster.h"
 #include "client/ctl/output.h"
 #include "client/ctl/results.h"
@@ -641,14 +643,29 @@ absl::Status CmdJob(Cli& cli, const std::string& job) {
   if (j.depends_on_size())
     std::cout << "depends on: " << absl::StrJoin(j.depends_on(), " ") << "\n";
   Table at;
-  at.columns = {"attempt",    "worker",   "outcome",
-                "started_ms", "ended_ms", "message"};
+  at.columns = {"attempt",  "worker", "outcome", "started_ms",
+                "ended_ms", "commit", "message"};
+  std::string provenance;  // of the last attempt that recorded one
   for (const auto& a : d.attempts()) {
+    const Provenance p = Provenance::FromJson(
+        json::parse(a.provenance_json().empty() ? "{}" : a.provenance_json(),
+                    nullptr, false));
     at.AddRow({a.attempt(), a.worker_id(), v1::AttemptOutcome_Name(a.outcome()),
-               a.started_at_ms(), a.ended_at_ms(), a.message()});
+               a.started_at_ms(), a.ended_at_ms(),
+               p.commit.empty() ? "-" : p.ShortCommit(), a.message()});
+    if (!p.commit.empty()) {
+      const json pj = json::parse(a.provenance_json(), nullptr, false);
+      provenance = fmt::format(
+          "provenance (attempt {}): {}\n  device {}, {} job thread(s)\n",
+          a.attempt(),
+          absl::StrReplaceAll(absl::StripTrailingAsciiWhitespace(p.ToText()),
+                              {{"\n", "\n  "}}),
+          pj.value("device", "?"), pj.value("job_threads", 0));
+    }
   }
   std::cout << "\n";
   cli.Print(at);
+  if (!provenance.empty()) std::cout << "\n" << provenance;
   if (d.outputs_size()) {
     Table ot;
     ot.columns = {"output", "digest", "size"};
@@ -854,6 +871,8 @@ absl::StatusOr<std::vector<EvalRow>> FetchEvalRows(
     if (row.algo.empty()) row.algo = str("algo");
     row.train_job = str("train_job");
     row.checkpoint = str("checkpoint");
+    if (key.count("provenance") && key["provenance"].is_object())
+      row.provenance = key["provenance"];
     if (key.count("seed") && key["seed"].is_number())
       row.seed = key["seed"].get<int64_t>();
     const std::string metric = r.metric().empty() ? str("metric") : r.metric();
@@ -864,8 +883,9 @@ absl::StatusOr<std::vector<EvalRow>> FetchEvalRows(
     if (metric == "episodes") row.episodes = static_cast<int64_t>(r.mean());
     for (const auto& [k, v] : key) {
       static const std::set<std::string> fixed = {
-          "task", "split", "metric", "sweep",     "env",        "algorithm",
-          "algo", "seed",  "job",    "train_job", "checkpoint", "episodes"};
+          "task",       "split",    "metric",    "sweep", "env",
+          "algorithm",  "algo",     "seed",      "job",   "train_job",
+          "checkpoint", "episodes", "provenance"};
       if (!fixed.count(k)) row.params[k] = v;
     }
     if (!row.sweep.empty() && key.count("seed") && key["seed"].is_number()) {

@@ -68,7 +68,7 @@ Table RawTable(const std::vector<const EvalRow*>& rows) {
   t.columns = {"sweep", "job", "train_job", "env", "algo"};
   for (const auto& p : param_names) t.columns.push_back(p);
   for (const char* c : {"seed", "task", "split", "episodes", "return",
-                        "return_std", "normalized", "checkpoint"}) {
+                        "return_std", "normalized", "checkpoint", "commit"}) {
     t.columns.push_back(c);
   }
   for (const EvalRow* r : rows) {
@@ -79,9 +79,9 @@ Table RawTable(const std::vector<const EvalRow*>& rows) {
       row.push_back(it == r->params.end() ? nlohmann::json()
                                           : Scalar(it->second));
     }
-    row.insert(row.end(),
-               {r->seed, r->task, r->split, r->episodes, r->mean_return,
-                r->std_return, r->normalized, r->checkpoint});
+    row.insert(row.end(), {r->seed, r->task, r->split, r->episodes,
+                           r->mean_return, r->std_return, r->normalized,
+                           r->checkpoint, *RowField(*r, "commit")});
     t.AddRow(std::move(row));
   }
   return t;
@@ -137,6 +137,16 @@ std::optional<nlohmann::json> RowField(const EvalRow& row,
   if (field == "episodes") return nlohmann::json(row.episodes);
   if (field == "normalized") return nlohmann::json(row.normalized);
   if (field == "return") return nlohmann::json(row.mean_return);
+  if (field == "commit") {
+    const std::string commit = row.provenance.value("commit", "");
+    if (commit.empty() || commit == "unknown") return nlohmann::json("unknown");
+    return nlohmann::json(
+        commit.substr(0, 12) +
+        (row.provenance.value("dirty", false) ? "-dirty" : ""));
+  }
+  for (const char* p : {"host", "device", "build_type"}) {
+    if (field == p) return nlohmann::json(row.provenance.value(p, ""));
+  }
   std::string name = field;
   if (absl::StartsWith(name, "param.")) name = name.substr(6);
   auto it = row.params.find(name);
@@ -146,9 +156,10 @@ std::optional<nlohmann::json> RowField(const EvalRow& row,
 
 std::set<std::string> KnownFields(const std::vector<EvalRow>& rows) {
   std::set<std::string> known = {
-      "algo",     "algorithm",  "seed",  "task",      "split",
-      "env",      "sweep",      "job",   "train_job", "checkpoint",
-      "episodes", "normalized", "return"};
+      "algo",     "algorithm",  "seed",   "task",      "split",
+      "env",      "sweep",      "job",    "train_job", "checkpoint",
+      "episodes", "normalized", "return", "commit",    "host",
+      "device",   "build_type"};
   for (const auto& r : rows) {
     for (const auto& [k, v] : r.params) {
       known.insert(k);
@@ -248,6 +259,7 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
   };
   std::map<Key, std::map<int64_t, SeedCell>, KeyLess> groups;
   std::map<Key, std::string, KeyLess> group_sweep;
+  std::map<Key, std::set<std::string>, KeyLess> group_commits;
   std::map<std::string, std::set<int64_t>> seen_seeds;
   for (const EvalRow* r : selected) {
     Key key;
@@ -257,6 +269,7 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
         options.metric == "normalized" ? r->normalized : r->mean_return;
     groups[key][r->seed].values.push_back(v);
     group_sweep[key] = r->sweep;
+    group_commits[key].insert(RowField(*r, "commit")->get<std::string>());
     seen_seeds[r->sweep].insert(r->seed);
   }
 
@@ -265,6 +278,7 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
     int tasks = 0;
     std::vector<int64_t> missing;
     bool uneven_tasks = false;
+    std::set<std::string> commits;
   };
   std::map<Key, GroupStat, KeyLess> stats;
   for (const auto& [key, seeds] : groups) {
@@ -288,6 +302,7 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
     for (int64_t s : expected) {
       if (!seeds.count(s)) g.missing.push_back(s);
     }
+    g.commits = group_commits[key];
     stats[key] = std::move(g);
   }
 
@@ -296,6 +311,9 @@ absl::StatusOr<Table> ComputeResults(const std::vector<EvalRow>& rows,
     if (!g.missing.empty())
       flags.push_back("missing seeds " + absl::StrJoin(g.missing, ","));
     if (g.uneven_tasks) flags.push_back("some seeds lack tasks");
+    // Rows from different code: the comparison may be confounded.
+    if (g.commits.size() > 1)
+      flags.push_back("mixed commits " + absl::StrJoin(g.commits, ","));
     return absl::StrJoin(flags, "; ");
   };
 

@@ -8,7 +8,8 @@
 //      tasks (with --by-task: the task's own value);
 //   3. per group: n seeds, mean, std (ddof 1), stderr, 95% CI (Student t);
 //      a group lacking some of its sweep's seeds is flagged (`missing_seeds`),
-//      as is a seed that has fewer tasks than the group's others.
+//      as is a seed that has fewer tasks than the group's others, and a group
+//      whose rows come from more than one commit ("mixed commits").
 // Default group-by: every sweep axis except seed, i.e. `algo` plus every
 // parameter whose value varies across the selected rows, plus `split`.
 // Pure functions; thread-safe.
@@ -42,6 +43,10 @@ struct EvalRow {
   double std_return = 0;   // std of the episode returns
   int64_t episodes = 0;    // episodes evaluated (320 for the absolute metric)
   std::string checkpoint;  // checkpoint id evaluated
+  // Which code and machine produced the row: the eval attempt's provenance
+  // (commit, dirty, build_type, compiler, libraries, host, threads, device);
+  // an empty object for rows of an older coordinator or worker.
+  nlohmann::json provenance = nlohmann::json::object();
   // The cell's sweep axes other than algo and seed, e.g. {"train_tasks": 5,
   // "dataset.rollouts": 244, "model.embed_dim": 64, "train.lr": 0.001}.
   std::map<std::string, nlohmann::json> params;
@@ -73,7 +78,9 @@ absl::Status ParsePivot(const std::string& spec, std::vector<std::string>* rows,
 // The field a record exposes to --where / --group-by: "algo" (alias
 // "algorithm", the sweep axis name), "seed", "task",
 // "split", "env", "sweep", "job", "train_job", "checkpoint", "episodes",
-// "normalized", "return", and each param by name (also as "param.<name>").
+// "normalized", "return", the provenance fields "commit" (12 hex digits,
+// "-dirty" when the tree was dirty, "unknown" when not recorded), "host",
+// "device", "build_type", and each param by name (also as "param.<name>").
 std::optional<nlohmann::json> RowField(const EvalRow& row,
                                        const std::string& field);
 std::set<std::string> KnownFields(const std::vector<EvalRow>& rows);

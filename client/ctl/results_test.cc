@@ -200,5 +200,46 @@ TEST(ResultsTest, CellsWhoseEvalsAllFailedAreNamed) {
   EXPECT_TRUE(CellsWithoutResults("qs", {}).empty());
 }
 
+// Provenance: rows expose their commit (short, "-dirty" when the tree was
+// dirty, "unknown" when not recorded), and a group whose rows come from
+// different commits is flagged.
+TEST(ResultsTest, CommitsAreFieldsAndAMixedGroupIsFlagged) {
+  EvalRow a;
+  a.sweep = "qs";
+  a.job = "e-1";
+  a.algo = "bc";
+  a.seed = 0;
+  a.task = "t";
+  a.split = "test";
+  a.normalized = 0.5;
+  EXPECT_EQ(*RowField(a, "commit"), "unknown");
+  a.provenance = {{"commit", "0123456789abcdef0123"}, {"host", "h1"}};
+  EXPECT_EQ(*RowField(a, "commit"), "0123456789ab");
+  EXPECT_EQ(*RowField(a, "host"), "h1");
+  EvalRow b = a;
+  b.job = "e-2";
+  b.seed = 1;
+  b.provenance = {{"commit", "fedcba9876543210fedc"}, {"dirty", true}};
+  EXPECT_EQ(*RowField(b, "commit"), "fedcba987654-dirty");
+  auto cells = [](const Table& t) {
+    std::string s;
+    for (const auto& row : t.rows)
+      for (const auto& cell : row)
+        s += (cell.is_string() ? cell.get<std::string>() : cell.dump()) + " ";
+    return s;
+  };
+  ResultsOptions o;
+  o.group_by = {"algo"};
+  ASSERT_OK_AND_ASSIGN(Table mixed, ComputeResults({a, b}, o));
+  EXPECT_THAT(cells(mixed),
+              HasSubstr("mixed commits 0123456789ab,fedcba987654-dirty"));
+  b.provenance = a.provenance;
+  ASSERT_OK_AND_ASSIGN(Table same, ComputeResults({a, b}, o));
+  EXPECT_THAT(cells(same), ::testing::Not(HasSubstr("mixed commits")));
+  // --group-by commit splits them.
+  o.group_by = {"commit"};
+  ASSERT_OK(ComputeResults({a, b}, o).status());
+}
+
 }  // namespace
 }  // namespace mtmarl::ctl

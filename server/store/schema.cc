@@ -157,6 +157,11 @@ INSERT INTO run_values(job_id, metric, split, total, n)
   SELECT job_id, metric, split, SUM(value), COUNT(*) FROM results
   GROUP BY job_id, metric, split;
 )sql"},
+      // Which code and machine ran each attempt (ReportResult's
+      // provenance_json): shown by `mtctl job` and with result rows.
+      {3, "attempt provenance (attempts.provenance)", R"sql(
+ALTER TABLE attempts ADD COLUMN provenance TEXT NOT NULL DEFAULT '{}';
+)sql"},
   };
   return m;
 }

@@ -799,8 +799,8 @@ absl::StatusOr<v1::JobDetail> Store::GetJob(const std::string& job_id) {
     ASSIGN_OR_RETURN(
         Stmt s,
         db->Prepare("SELECT attempt, worker_id, outcome, started_at_ms, "
-                    "COALESCE(ended_at_ms,0), message, exit_code FROM "
-                    "attempts WHERE job_id=?1 ORDER BY attempt"));
+                    "COALESCE(ended_at_ms,0), message, exit_code, provenance "
+                    "FROM attempts WHERE job_id=?1 ORDER BY attempt"));
     s.Bind(1, job_id);
     while (true) {
       ASSIGN_OR_RETURN(bool r, s.Step());
@@ -816,6 +816,7 @@ absl::StatusOr<v1::JobDetail> Store::GetJob(const std::string& job_id) {
       a->set_ended_at_ms(s.Int(4));
       a->set_message(s.Text(5));
       a->set_exit_code(static_cast<int32_t>(s.Int(6)));
+      a->set_provenance_json(s.Text(7));
     }
   }
   {
@@ -1767,12 +1768,14 @@ absl::StatusOr<v1::ReportResultResponse> Store::ReportResult(
     ASSIGN_OR_RETURN(
         Stmt a,
         db->Prepare("UPDATE attempts SET outcome='EXITED_OK', ended_at_ms=?3, "
-                    "exit_code=?4, message=?5 WHERE job_id=?1 AND attempt=?2"));
+                    "exit_code=?4, message=?5, provenance=?6 WHERE job_id=?1 "
+                    "AND attempt=?2"));
     RETURN_IF_ERROR(a.Bind(1, job_id)
                         .Bind(2, lease.attempt())
                         .Bind(3, now)
                         .Bind(4, request.exit_code())
                         .Bind(5, request.message())
+                        .Bind(6, JsonOr(request.provenance_json(), "{}"))
                         .Run());
     ASSIGN_OR_RETURN(
         Stmt u,
@@ -2144,7 +2147,9 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
       "COALESCE((SELECT c.id FROM attempts a, json_each(a.inputs) d "
       "JOIN checkpoints c ON c.digest = d.value AND c.job_id = "
       "json_extract(j.payload, '$.train_job') WHERE a.job_id = j.id AND "
-      "a.outcome = 'EXITED_OK' ORDER BY a.attempt DESC LIMIT 1), '') "
+      "a.outcome = 'EXITED_OK' ORDER BY a.attempt DESC LIMIT 1), ''), "
+      "COALESCE((SELECT a.provenance FROM attempts a WHERE a.job_id = j.id "
+      "AND a.outcome = 'EXITED_OK' ORDER BY a.attempt DESC LIMIT 1), '{}') "
       "FROM jobs j WHERE j.id=?1";
   int64_t scanned = 0;
   while (true) {
@@ -2175,6 +2180,8 @@ absl::StatusOr<v1::QueryResultsResponse> Store::QueryResults(
                                                "checkpoint"};
           axes_text.emplace_back(kNames[i], json(context.Text(i)).dump());
         }
+        // Already JSON (an object): the eval attempt's provenance.
+        if (found) axes_text.emplace_back("provenance", context.Text(3));
       }
       key_values.clear();
       for (const auto& g : group_by) {

@@ -21,6 +21,7 @@ namespace mtmarl::store {
 namespace {
 
 using ::mtmarl::testing::StatusIs;
+using json = nlohmann::json;
 using ::testing::HasSubstr;
 
 const sweep::TaskCatalog& Catalog() {
@@ -270,6 +271,7 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
     r->set_value(0.5);
     r->set_episodes(320);
   }
+  er.set_provenance_json(R"({"commit":"0123456789abcdef","host":"h1"})");
   ASSERT_OK_AND_ASSIGN(auto done, store_->ReportResult(er));
   EXPECT_EQ(done.state(), v1::SUCCEEDED);
   EXPECT_FALSE(done.duplicate());
@@ -301,8 +303,17 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
       EXPECT_EQ(r.key().at("train_job"), "\"" + t.lease().job_id() + "\"");
       EXPECT_EQ(r.key().at("checkpoint"),
                 "\"ckpt-" + t.lease().job_id() + "-100\"");
+      // The eval attempt's provenance, as the JSON object it sent.
+      EXPECT_EQ(json::parse(r.key().at("provenance")),
+                json({{"commit", "0123456789abcdef"}, {"host", "h1"}}));
     }
   }
+  // ...and with the attempt in `mtctl job`.
+  ASSERT_OK_AND_ASSIGN(v1::JobDetail eval_detail,
+                       store_->GetJob(e.lease().job_id()));
+  ASSERT_EQ(eval_detail.attempts_size(), 1);
+  EXPECT_EQ(json::parse(eval_detail.attempts(0).provenance_json())["host"],
+            "h1");
 }
 
 TEST_F(StoreTest, ExpiredLeaseIsLostRequeuedWithBackoffAndStaleTokenRejected) {

@@ -83,6 +83,14 @@ class ResumeTest : public CoordinatorTest {
   double Result(const std::string& sweep) {
     json raw = CtlAt(
         addr_, {"results", "--sweep", sweep, "--raw", "--metric", "return"});
+    // Every row names the commit of the binary that evaluated it.
+    if (raw.is_array() && raw.size() == 1) {
+      const std::string commit = raw[0].value("commit", "unknown");
+      EXPECT_EQ(commit.substr(0, 12).find_first_not_of("0123456789abcdef"),
+                std::string::npos)
+          << raw.dump();
+      EXPECT_GE(commit.size(), 12u) << raw.dump();
+    }
     return raw.is_array() && raw.size() == 1 ? raw[0].value("return", NAN)
                                              : NAN;
   }

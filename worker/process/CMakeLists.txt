@@ -7,7 +7,8 @@ if(TARGET mtmarl_proto AND TARGET mtmarl_data)
   mtmarl_cc_library(NAME mtmarl_worker_process
     SRCS worker.cc cache.cc
     HDRS worker.h cache.h
-    DEPS mtmarl_common mtmarl_ctl_rpc mtmarl_proto nlohmann_json::nlohmann_json Threads::Threads)
+    DEPS mtmarl_common mtmarl_provenance mtmarl_ctl_rpc mtmarl_proto nlohmann_json::nlohmann_json
+         Threads::Threads)
   if(TARGET mtmarl_train AND TARGET mtmarl_eval)
     # Train + eval runners: mtworker links LibTorch.
     mtmarl_cc_binary(NAME mtworker TORCH SRCS main.cc runners.cc torch_runners.cc

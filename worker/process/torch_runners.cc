@@ -15,6 +15,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "envs/common/file_util.h"
+#include "envs/common/provenance.h"
 #include "envs/common/status_macros.h"
 #include "envs/registry/registry.h"
 #include "torch/torch.h"
@@ -263,9 +264,11 @@ JobOutcome RunTrain(JobContext& ctx) {
       // reports it runs after the file is written.
       const double score = info->best_score;
       const bool has_score = is_best && info->best_step >= 0;
-      auto id = ctx.CommitCheckpoint(
-          snap, info->step, json{{"kind", is_best ? "best" : "latest"}}, score,
-          has_score);
+      auto id =
+          ctx.CommitCheckpoint(snap, info->step,
+                               json{{"kind", is_best ? "best" : "latest"},
+                                    {"provenance", BuildProvenance().ToJson()}},
+                               score, has_score);
       if (!id.ok()) return id.status();
       committed.insert(info->step);
       ctx.Log(absl::StrCat("committed ", *id, is_best ? " (best, score " : "",

@@ -18,6 +18,7 @@
 #include "absl/strings/str_join.h"
 #include "envs/common/file_util.h"
 #include "envs/common/logging.h"
+#include "envs/common/provenance.h"
 
 namespace mtmarl::worker {
 namespace v1 = ::mtmarl::v1;
@@ -544,6 +545,10 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
   for (const auto& o : outcome.outputs) *r.add_outputs() = o;
   for (const auto& v : outcome.results) *r.add_results() = v;
   r.set_summary_json(outcome.summary.dump());
+  json provenance = BuildProvenance().ToJson();
+  provenance["device"] = device_;
+  provenance["job_threads"] = config_.threads;
+  r.set_provenance_json(provenance.dump());
   DeliverResult(r);
   MT_LOG(INFO) << "slot " << slot << ": " << job << " attempt "
                << lease.attempt() << " -> "
