@@ -34,7 +34,7 @@ std::optional<double> NumericParam(const ctl::EvalRow& row,
   return std::nullopt;
 }
 
-// Per seed: mean over tasks. Across seeds: mean and stderr.
+// Per seed: mean over tasks. Across seeds: mean, std and stderr.
 SeedStat StatOverSeeds(const std::vector<const ctl::EvalRow*>& rows) {
   std::map<long long, std::pair<double, int>> per_seed;
   SeedStat stat;
@@ -51,6 +51,7 @@ SeedStat StatOverSeeds(const std::vector<const ctl::EvalRow*>& rows) {
   stat.n = summary.n;
   stat.mean = summary.mean;
   // One seed has no spread to show: plot it without a band.
+  stat.std_ = summary.n > 1 ? summary.std : 0.0;
   stat.stderr_ = summary.n > 1 ? summary.stderr_ : 0.0;
   return stat;
 }
@@ -120,8 +121,9 @@ absl::Status Plot(const ReportConfig& config, const std::string& name,
   return absl::OkStatus();
 }
 
-// Line plot with stderr bands, one panel per split (train | test) as in the
-// paper's figures; series are data-file indices (blank-line pairs).
+// Line plot with std bands (column 3 of SeriesData), one panel per split (train
+// | test) as in the paper's figures; series are data-file indices (blank-line
+// pairs).
 std::string LinePlotBody(const std::vector<Series>& series,
                          const std::string& xlabel, const std::string& title,
                          bool logx) {
@@ -162,7 +164,7 @@ std::string SeriesData(const std::vector<Series>& series) {
   for (const auto& s : series) {
     data << "# " << s.env << " " << s.algo << " " << s.split << "\n";
     for (const auto& [x, st] : s.points) {
-      data << x << " " << st.mean << " " << st.stderr_ << " " << st.n << "\n";
+      data << x << " " << st.mean << " " << st.std_ << " " << st.n << "\n";
     }
     data << "\n\n";
   }
@@ -176,6 +178,7 @@ nlohmann::json SeriesJson(const std::vector<Series>& series) {
     for (const auto& [x, st] : s.points) {
       points.push_back({{"x", x},
                         {"mean", st.mean},
+                        {"std", st.std_},
                         {"stderr", st.stderr_},
                         {"n", st.n},
                         {"episodes", st.episodes}});
@@ -221,6 +224,68 @@ std::vector<Series> AggregateByAxis(const std::vector<ctl::EvalRow>& rows,
     std::tie(s.env, s.algo, s.split) = key;
     for (const auto& [x, members] : by_x) s.points[x] = StatOverSeeds(members);
     out.push_back(std::move(s));
+  }
+  return out;
+}
+
+std::vector<StMtRatio> StMtRatios(const std::vector<ctl::EvalRow>& rows) {
+  const auto diversity = AggregateByAxis(rows, kTrainTasksAxis);
+  std::vector<StMtRatio> out;
+  for (const auto& env : EnvsOf(rows)) {
+    StMtRatio r;
+    r.env = env;
+    r.n_min = 1 << 30;
+    double sum = 0, best_sum = 0;
+    // Variance components of the averaged ratio, each with its seeds - 1.
+    std::vector<std::pair<double, int>> components;
+    for (const auto& s : SeriesOfEnv(diversity, env)) {
+      if (s.split != "test") continue;
+      auto st_it = s.points.find(1.0);
+      if (st_it == s.points.end() || s.points.rbegin()->first < 2) continue;
+      const SeedStat& st = st_it->second;
+      if (st.mean <= 0) continue;
+      const auto& [k_max, mt] = *s.points.rbegin();
+      const double ratio = mt.mean / st.mean;
+      double best = -1e300;
+      for (const auto& [k, p] : s.points)
+        if (k >= 2) best = std::max(best, p.mean / st.mean);
+      sum += ratio, best_sum += best, ++r.algos;
+      r.largest_k = std::max(r.largest_k, k_max);
+      for (const SeedStat* p : {&st, &mt}) {
+        r.n_min = std::min(r.n_min, p->n), r.n_max = std::max(r.n_max, p->n);
+        r.episodes = std::max(r.episodes, p->episodes);
+      }
+      // Relative variance of each mean, scaled by ratio^2 (delta method); a
+      // zero MT mean has no relative error but still an absolute one.
+      components.push_back(
+          {mt.stderr_ * mt.stderr_ / (st.mean * st.mean), mt.n - 1});
+      components.push_back(
+          {ratio * ratio * st.stderr_ * st.stderr_ / (st.mean * st.mean),
+           st.n - 1});
+    }
+    if (r.algos == 0) continue;
+    r.headline = sum / r.algos;
+    r.best_k = best_sum / r.algos;
+    double var = 0, denom = 0;
+    bool defined = true;
+    for (auto& [c, dof] : components) {
+      c /= static_cast<double>(r.algos) * r.algos;
+      var += c;
+      if (dof < 1)
+        defined = false;
+      else
+        denom += c * c / dof;
+    }
+    if (!defined) {
+      r.ci95_low = r.ci95_high = std::nan("");
+    } else if (var == 0) {
+      r.ci95_low = r.ci95_high = r.headline;
+    } else {
+      const double df = var * var / denom;
+      const double half = ctl::StudentTQuantile(0.975, df) * std::sqrt(var);
+      r.ci95_low = r.headline - half, r.ci95_high = r.headline + half;
+    }
+    out.push_back(r);
   }
   return out;
 }
@@ -349,43 +414,64 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
              &files));
     summary["task_diversity"][env] = SeriesJson(series);
     figures.push_back(
-        {name, env + ": normalised return vs training tasks; " + note});
+        {name, env +
+                   ": normalised return vs training tasks, mean ± std over "
+                   "seeds; " +
+                   note});
   }
 
-  // 2. ST -> MT ratio on test tasks, averaged over algorithms.
-  std::ostringstream ratio_data;
-  nlohmann::json ratios = nlohmann::json::object();
-  int bar = 0;
-  for (const auto& env : EnvsOf(rows)) {
-    double sum = 0;
-    int k = 0;
-    for (const auto& s : SeriesOfEnv(diversity, env)) {
-      if (s.split != "test" || s.points.size() < 2) continue;
-      const double st = s.points.begin()->second.mean;
-      double mt = -1e300;
-      for (const auto& [x, p] : s.points) mt = std::max(mt, p.mean);
-      if (st <= 0) continue;
-      sum += mt / st, ++k;
+  // 2. ST -> MT ratio on test tasks, averaged over algorithms: headline at
+  // the largest k with its CI; best k >= 2 as a second, labelled bar.
+  const std::vector<StMtRatio> ratio_stats = StMtRatios(rows);
+  if (!ratio_stats.empty()) {
+    std::ostringstream ratio_data;
+    nlohmann::json ratios = nlohmann::json::object();
+    int n_min = 1 << 30, n_max = 0;
+    long long episodes = 0;
+    std::string largest_k;
+    for (size_t i = 0; i < ratio_stats.size(); ++i) {
+      const StMtRatio& r = ratio_stats[i];
+      // CI bounds as 0-width when undefined so gnuplot still draws the bar.
+      const bool has_ci = !std::isnan(r.ci95_low);
+      ratio_data << i << " \"" << r.env << " (k=" << r.largest_k << ")\" "
+                 << r.headline << " " << (has_ci ? r.ci95_low : r.headline)
+                 << " " << (has_ci ? r.ci95_high : r.headline) << " "
+                 << r.best_k << "\n";
+      nlohmann::json j = {{"headline", r.headline}, {"largest_k", r.largest_k},
+                          {"best_k", r.best_k},     {"algos", r.algos},
+                          {"seeds_min", r.n_min},   {"seeds_max", r.n_max},
+                          {"episodes", r.episodes}};
+      j["ci95_low"] = has_ci ? nlohmann::json(r.ci95_low) : nlohmann::json();
+      j["ci95_high"] = has_ci ? nlohmann::json(r.ci95_high) : nlohmann::json();
+      ratios[r.env] = j;
+      n_min = std::min(n_min, r.n_min), n_max = std::max(n_max, r.n_max);
+      episodes = std::max(episodes, r.episodes);
     }
-    if (k == 0) continue;
-    ratios[env] = sum / k;
-    ratio_data << bar++ << " \"" << env << "\" " << sum / k << "\n";
-  }
-  if (bar > 0) {
-    RETURN_IF_ERROR(
-        Plot(config, "st_mt_ratio", ratio_data.str(),
-             "set title 'MT / ST on test tasks (max over N of the test return "
-             "/ N = 1), averaged over "
-             "algorithms (" +
-                 NoteOf(diversity) +
-                 ")'\nset ylabel 'ratio'\nset style fill solid 0.6\n"
-                 "set boxwidth 0.6\nset yrange [0:*]\nplot datafile using "
-                 "1:3:xtic(2) with boxes "
-                 "notitle, '' using 1:3:(sprintf('%.2fx', $3)) with labels "
-                 "offset 0,1 notitle\n",
-             &files));
+    const std::string note = absl::StrCat(
+        "n = ",
+        n_min == n_max ? absl::StrCat(n_max) : absl::StrCat(n_min, "-", n_max),
+        " seeds, ", episodes, " episodes per task");
+    RETURN_IF_ERROR(Plot(
+        config, "st_mt_ratio", ratio_data.str(),
+        "set title 'MT / ST on test tasks: mean at the largest k / mean at "
+        "k = 1, 95% CI; best k >= 2 beside it; averaged over algorithms (" +
+            note +
+            ")'\nset ylabel 'ratio'\nset style fill solid 0.6\n"
+            "set boxwidth 0.35\nset yrange [0:*]\n"
+            "plot datafile using ($1-0.2):3:xtic(2) with boxes "
+            "title 'largest k (headline)', '' using ($1-0.2):3:4:5 with "
+            "yerrorbars pt 0 lc black title '95% CI', '' using "
+            "($1-0.2):3:(sprintf('%.2fx', $3)) with labels offset 0,1 "
+            "notitle, '' using ($1+0.2):6 with boxes title 'best k >= 2', "
+            "'' using ($1+0.2):6:(sprintf('%.2fx', $6)) with labels offset "
+            "0,1 notitle\n",
+        &files));
     summary["st_mt_ratio"] = ratios;
-    figures.push_back({"st_mt_ratio", "ST→MT ratio on held-out tasks per env"});
+    figures.push_back(
+        {"st_mt_ratio",
+         "ST→MT ratio on held-out tasks per env: mean at the largest k / mean "
+         "at k = 1 with 95% CI (headline); best k ≥ 2 beside it, labelled; " +
+             note});
   }
 
   // 3. Dataset size, model size, quality.
@@ -409,8 +495,9 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
                      f.logx),
         &files));
     summary[f.name] = SeriesJson(series);
-    figures.push_back(
-        {f.name, std::string(f.name) + " scaling; " + NoteOf(series)});
+    figures.push_back({f.name, std::string(f.name) +
+                                   " scaling, mean ± std over seeds; " +
+                                   NoteOf(series)});
   }
   {
     // Quality subsets are categorical: bars per (quality, algo, split).
@@ -438,12 +525,13 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
         episodes = std::max(episodes, st.episodes);
         const std::string label =
             std::get<0>(key) + "/" + std::get<1>(key) + "/" + std::get<2>(key);
-        data << i++ << " \"" << label << "\" " << st.mean << " " << st.stderr_
+        data << i++ << " \"" << label << "\" " << st.mean << " " << st.std_
              << "\n";
         q.push_back({{"quality", std::get<0>(key)},
                      {"algo", std::get<1>(key)},
                      {"split", std::get<2>(key)},
                      {"mean", st.mean},
+                     {"std", st.std_},
                      {"stderr", st.stderr_},
                      {"n", st.n}});
       }
@@ -460,7 +548,11 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
                             "yerrorbars pt 0 lc black notitle\n"),
                &files));
       summary["quality"] = q;
-      figures.push_back({"quality", "dataset quality ablation"});
+      figures.push_back(
+          {"quality",
+           absl::StrCat("dataset quality ablation (mean ± std; n "
+                        "<= ",
+                        n_max, " seeds, ", episodes, " episodes per task)")});
     }
   }
 
@@ -524,7 +616,23 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
     }
     html << "</tr>";
   }
-  html << "</table>";
+  html << "</table><p>mean ± stderr over seeds (as the paper's aggregate "
+          "table); figures show mean ± std</p>";
+  if (!ratio_stats.empty()) {
+    html << "<h2>ST→MT ratio (test tasks)</h2><ul>";
+    for (const StMtRatio& r : ratio_stats) {
+      html << "<li>" << r.env << ": headline (largest k = " << r.largest_k
+           << ") " << Fmt(r.headline, 2) << "×, 95% CI "
+           << (std::isnan(r.ci95_low) ? std::string("n/a (one seed)")
+                                      : "[" + Fmt(r.ci95_low, 2) + ", " +
+                                            Fmt(r.ci95_high, 2) + "]")
+           << "; best k ≥ 2: " << Fmt(r.best_k, 2) << "× (" << r.algos
+           << " algorithms, n = " << r.n_min
+           << (r.n_min == r.n_max ? "" : "-" + std::to_string(r.n_max))
+           << " seeds, " << r.episodes << " episodes per task)</li>";
+    }
+    html << "</ul>";
+  }
   for (const auto& [name, caption] : figures) {
     html << "<h2>" << caption << "</h2><img src='" << name
          << ".svg' width='100%'>";

@@ -1,8 +1,11 @@
 #include "client/report/report.h"
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 
+#include "client/ctl/stats.h"
 #include "envs/common/file_util.h"
 #include "envs/common/status_matchers.h"
 #include "gmock/gmock.h"
@@ -96,11 +99,134 @@ TEST(ReportTest, WritesEveryFileNonEmpty) {
                        ReadFile(config.out_dir + "/summary.json"));
   const auto summary = nlohmann::json::parse(json_text);
   // oryx: 0.66 / 0.26; bc: 0.3 / 0.1 = 3; averaged over the two algorithms.
-  EXPECT_NEAR(summary["st_mt_ratio"]["lbf"].get<double>(),
+  // Both grow with k, so the largest k is also the best k >= 2.
+  EXPECT_NEAR(summary["st_mt_ratio"]["lbf"]["headline"].get<double>(),
               (0.66 / 0.26 + 3.0) / 2, 1e-9);
+  EXPECT_NEAR(summary["st_mt_ratio"]["lbf"]["best_k"].get<double>(),
+              (0.66 / 0.26 + 3.0) / 2, 1e-9);
+  EXPECT_EQ(summary["st_mt_ratio"]["lbf"]["largest_k"].get<double>(), 3);
   ASSERT_OK_AND_ASSIGN(std::string html,
                        ReadFile(config.out_dir + "/index.html"));
   EXPECT_THAT(html, HasSubstr("task_diversity_lbf.svg"));
+  ASSERT_OK(RemoveAll(dir));
+}
+
+// One algorithm on lbf test tasks: per seed s (0, 1, 2) the return at k is
+// mean_by_k[k] + (s - 1) * spread_by_k[k]; one task, 320 episodes.
+std::vector<ctl::EvalRow> CurveRows(const std::map<int, double>& mean_by_k,
+                                    const std::map<int, double>& spread_by_k) {
+  std::vector<ctl::EvalRow> rows;
+  for (const auto& [k, mean] : mean_by_k) {
+    for (int seed = 0; seed < 3; ++seed) {
+      ctl::EvalRow row;
+      row.env = "lbf";
+      row.algo = "oryx";
+      row.seed = seed;
+      row.task = "t1";
+      row.split = "test";
+      row.episodes = 320;
+      row.normalized = mean + (seed - 1) * spread_by_k.at(k);
+      row.params["train_tasks"] = k;
+      rows.push_back(row);
+    }
+  }
+  return rows;
+}
+
+TEST(ReportTest, HeadlineRatioFallsBelowOneWhenMtIsWorse) {
+  // ST 0.5; MT 0.6 at k = 2 but 0.3 at the largest k = 3.
+  const auto rows = CurveRows({{1, 0.5}, {2, 0.6}, {3, 0.3}},
+                              {{1, 0.02}, {2, 0.0}, {3, 0.01}});
+  const std::vector<StMtRatio> ratios = StMtRatios(rows);
+  ASSERT_EQ(ratios.size(), 1u);
+  const StMtRatio& r = ratios[0];
+  EXPECT_EQ(r.env, "lbf");
+  EXPECT_EQ(r.largest_k, 3);
+  EXPECT_NEAR(r.headline, 0.3 / 0.5, 1e-9);
+  EXPECT_LT(r.headline, 1.0);
+  EXPECT_NEAR(r.best_k, 0.6 / 0.5, 1e-9);  // k = 2, labelled apart
+  EXPECT_EQ(r.n_min, 3);
+  EXPECT_EQ(r.n_max, 3);
+  EXPECT_EQ(r.episodes, 320);
+  // Delta method by hand: seeds {0.48, 0.5, 0.52} and {0.29, 0.3, 0.31} have
+  // std 0.02 and 0.01, stderr std / sqrt(3).
+  const double se_st = 0.02 / std::sqrt(3.0), se_mt = 0.01 / std::sqrt(3.0);
+  const double c_mt = se_mt * se_mt / 0.25;
+  const double c_st = 0.36 * se_st * se_st / 0.25;
+  const double var = c_mt + c_st;
+  const double df = var * var / (c_mt * c_mt / 2 + c_st * c_st / 2);
+  const double half = ctl::StudentTQuantile(0.975, df) * std::sqrt(var);
+  EXPECT_NEAR(r.ci95_low, 0.6 - half, 1e-9);
+  EXPECT_NEAR(r.ci95_high, 0.6 + half, 1e-9);
+  EXPECT_LT(r.ci95_high, 1.0);  // significantly worse at this spread
+  EXPECT_GT(r.ci95_low, 0.5);
+}
+
+TEST(ReportTest, BestKExcludesSingleTask) {
+  // Every MT point is below ST: best k >= 2 is 0.4 / 0.5, not 1 (k = 1).
+  const auto rows =
+      CurveRows({{1, 0.5}, {2, 0.4}, {3, 0.3}}, {{1, 0.0}, {2, 0.0}, {3, 0.0}});
+  const std::vector<StMtRatio> ratios = StMtRatios(rows);
+  ASSERT_EQ(ratios.size(), 1u);
+  EXPECT_NEAR(ratios[0].best_k, 0.8, 1e-9);
+  EXPECT_NEAR(ratios[0].headline, 0.6, 1e-9);
+  // No spread: the CI collapses onto the ratio.
+  EXPECT_NEAR(ratios[0].ci95_low, 0.6, 1e-9);
+  EXPECT_NEAR(ratios[0].ci95_high, 0.6, 1e-9);
+}
+
+TEST(ReportTest, RatioCiUndefinedForOneSeed) {
+  auto rows = CurveRows({{1, 0.5}, {3, 0.3}}, {{1, 0.0}, {3, 0.0}});
+  rows.erase(std::remove_if(rows.begin(), rows.end(),
+                            [](const ctl::EvalRow& r) { return r.seed != 0; }),
+             rows.end());
+  const std::vector<StMtRatio> ratios = StMtRatios(rows);
+  ASSERT_EQ(ratios.size(), 1u);
+  EXPECT_NEAR(ratios[0].headline, 0.6, 1e-9);
+  EXPECT_TRUE(std::isnan(ratios[0].ci95_low));
+  EXPECT_TRUE(std::isnan(ratios[0].ci95_high));
+}
+
+TEST(ReportTest, EveryCaptionStatesSeedsAndEpisodes) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("mtmarl_report_test"));
+  ReportConfig config;
+  config.out_dir = dir + "/out";
+  auto rows = SyntheticRows();
+  for (int rollouts : {10, 20}) {  // a dataset-size axis too
+    for (int seed = 0; seed < 3; ++seed) {
+      ctl::EvalRow row;
+      row.env = "lbf";
+      row.algo = "bc";
+      row.seed = seed;
+      row.task = "t1";
+      row.split = "test";
+      row.episodes = 320;
+      row.normalized = 0.01 * rollouts;
+      row.params["dataset.rollouts"] = rollouts;
+      rows.push_back(row);
+    }
+  }
+  ASSERT_OK(WriteReport(rows, config).status());
+  ASSERT_OK_AND_ASSIGN(std::string html,
+                       ReadFile(config.out_dir + "/index.html"));
+  // Figure captions: <h2>caption</h2><img src='name.svg' ...>.
+  const std::regex caption("<h2>([^<]*)</h2><img src='([^']*)\\.svg'");
+  std::set<std::string> names;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), caption);
+       it != std::sregex_iterator(); ++it) {
+    const std::string text = (*it)[1], name = (*it)[2];
+    names.insert(name);
+    EXPECT_THAT(text, HasSubstr("n = 3 seeds")) << name;
+    EXPECT_THAT(text, HasSubstr("320 episodes per task")) << name;
+  }
+  EXPECT_EQ(names, (std::set<std::string>{"task_diversity_lbf", "st_mt_ratio",
+                                          "dataset_size"}));
+  // The headline and the labelled best-k line, with their CI and counts.
+  EXPECT_THAT(html, HasSubstr("headline (largest k = 3)"));
+  EXPECT_THAT(html, HasSubstr("best k ≥ 2"));
+  ASSERT_OK_AND_ASSIGN(std::string svg,
+                       ReadFile(config.out_dir + "/st_mt_ratio.svg"));
+  EXPECT_THAT(svg, HasSubstr("n = 3 seeds, 320 episodes per task"));
   ASSERT_OK(RemoveAll(dir));
 }
 
