@@ -457,7 +457,10 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
         "k = 1, 95% CI; best k >= 2 beside it; averaged over algorithms (" +
             note +
             ")'\nset ylabel 'ratio'\nset style fill solid 0.6\n"
-            "set boxwidth 0.35\nset yrange [0:*]\n"
+            "set boxwidth 0.35 absolute\nset yrange [0:*]\n" +
+            absl::StrCat("set xrange [-0.6:", ratio_stats.size() - 0.4, "]\n") +
+            // Ratio 1 (MT = ST) as a dashed reference line.
+            "set arrow from graph 0, first 1 to graph 1, first 1 nohead dt 2\n"
             "plot datafile using ($1-0.2):3:xtic(2) with boxes "
             "title 'largest k (headline)', '' using ($1-0.2):3:4:5 with "
             "yerrorbars pt 0 lc black title '95% CI', '' using "
