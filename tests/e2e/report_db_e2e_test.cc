@@ -203,6 +203,21 @@ TEST_F(ReportDbE2eTest, ReportFromSyntheticDatabaseMatchesHandComputedValues) {
   }
   EXPECT_EQ(points, 8);  // 2 algorithms x 2 splits x 2 task counts
 
+  // ST -> MT ratio: mean at the largest k (2) / mean at k = 1, averaged over
+  // the two algorithms; with only k = 2 the best k >= 2 is the same.
+  double ratio = 0;
+  for (const std::string algo : {"oryx", "bc"})
+    ratio += expected(algo, 2, "test").first / expected(algo, 1, "test").first;
+  ratio /= 2;
+  const json& st_mt = summary["st_mt_ratio"]["lbf"];
+  EXPECT_NEAR(st_mt["headline"].get<double>(), ratio, 1e-9) << st_mt.dump();
+  EXPECT_NEAR(st_mt["best_k"].get<double>(), ratio, 1e-9) << st_mt.dump();
+  EXPECT_EQ(st_mt["largest_k"], 2);
+  EXPECT_EQ(st_mt["seeds_min"], 3);
+  EXPECT_EQ(st_mt["episodes"], 320);
+  EXPECT_LT(st_mt["ci95_low"].get<double>(), ratio) << st_mt.dump();
+  EXPECT_GT(st_mt["ci95_high"].get<double>(), ratio) << st_mt.dump();
+
   // table.md shows the same numbers, oryx (higher) in bold, bc plain.
   ASSERT_OK_AND_ASSIGN(std::string table, ReadFile(out + "/table.md"));
   const auto [oryx_mean, oryx_se] = expected("oryx", 2, "test");
