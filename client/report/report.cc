@@ -316,6 +316,8 @@ AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
   table.envs.assign(envs.begin(), envs.end());
   table.envs.push_back("combined");
   table.algos.assign(algos.begin(), algos.end());
+  int seeds_min = 1 << 30, seeds_max = 0;
+  long long episodes = 0;
   for (const auto& algo : table.algos) {
     double sum = 0, var = 0;
     int k = 0, n_min = 1 << 30;
@@ -326,6 +328,9 @@ AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
       table.value[algo][env] = st;
       sum += st.mean, var += st.stderr_ * st.stderr_, ++k;
       n_min = std::min(n_min, st.n);
+      seeds_min = std::min(seeds_min, st.n);
+      seeds_max = std::max(seeds_max, st.n);
+      episodes = std::max(episodes, st.episodes);
     }
     if (k == static_cast<int>(envs.size()) && k > 0) {
       SeedStat combined;
@@ -335,6 +340,13 @@ AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
       table.value[algo]["combined"] = combined;
     }
   }
+  table.note = seeds_max == 0
+                   ? std::string("no data")
+                   : absl::StrCat("n = ",
+                                  seeds_min == seeds_max
+                                      ? absl::StrCat(seeds_max)
+                                      : absl::StrCat(seeds_min, "-", seeds_max),
+                                  " seeds, ", episodes, " episodes per task");
   // Best (highest mean) per column in bold.
   std::map<std::string, std::string> best;
   for (const auto& env : table.envs) {
@@ -378,7 +390,8 @@ AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
   tex << "\\bottomrule\n\\end{tabular}\n";
   md << "\nTest tasks, normalised return (mean ± stderr over seeds; per seed "
         "the mean over the "
-        "test tasks), at the largest number of training tasks of each env.\n";
+        "test tasks), at the largest number of training tasks of each env; "
+     << table.note << ".\n";
   table.markdown = md.str();
   table.latex = tex.str();
   return table;
@@ -620,7 +633,8 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
     html << "</tr>";
   }
   html << "</table><p>mean ± stderr over seeds (as the paper's aggregate "
-          "table); figures show mean ± std</p>";
+          "table); "
+       << table.note << "; figures show mean ± std</p>";
   if (!ratio_stats.empty()) {
     html << "<h2>ST→MT ratio (test tasks)</h2><ul>";
     for (const StMtRatio& r : ratio_stats) {

@@ -109,6 +109,7 @@ struct AggregateTable {
   // value[algo][env]
   std::map<std::string, std::map<std::string, SeedStat>> value;
   std::string markdown, latex;
+  std::string note;  // "n = 3 seeds, 320 episodes per task" (in the caption)
 };
 AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows);
 

@@ -56,6 +56,7 @@ TEST(ReportTest, AggregateTableValuesAndBold) {
   EXPECT_THAT(table.markdown, HasSubstr("| oryx | **0.660 ± 0.006** |"));
   EXPECT_THAT(table.markdown, HasSubstr("| bc | 0.300 ± 0.000 |"));
   EXPECT_THAT(table.latex, HasSubstr("\\textbf{0.660 $\\pm$ 0.006}"));
+  EXPECT_THAT(table.markdown, HasSubstr("n = 3 seeds, 320 episodes per task"));
 }
 
 TEST(ReportTest, AggregateByAxisAveragesTasksPerSeedFirst) {
@@ -224,6 +225,9 @@ TEST(ReportTest, EveryCaptionStatesSeedsAndEpisodes) {
   // The headline and the labelled best-k line, with their CI and counts.
   EXPECT_THAT(html, HasSubstr("headline (largest k = 3)"));
   EXPECT_THAT(html, HasSubstr("best k ≥ 2"));
+  // The aggregate table's caption too.
+  EXPECT_THAT(html, HasSubstr("aggregate table); n = 3 seeds, 320 episodes "
+                              "per task"));
   ASSERT_OK_AND_ASSIGN(std::string svg,
                        ReadFile(config.out_dir + "/st_mt_ratio.svg"));
   EXPECT_THAT(svg, HasSubstr("n = 3 seeds, 320 episodes per task"));
