@@ -255,8 +255,8 @@ std::vector<StMtRatio> StMtRatios(const std::vector<ctl::EvalRow>& rows) {
         r.n_min = std::min(r.n_min, p->n), r.n_max = std::max(r.n_max, p->n);
         r.episodes = std::max(r.episodes, p->episodes);
       }
-      // Relative variance of each mean, scaled by ratio^2 (delta method); a
-      // zero MT mean has no relative error but still an absolute one.
+      // Delta method: var(r) ~ se_mt^2 / st^2 + r^2 se_st^2 / st^2, written
+      // so that a zero MT mean still contributes its spread.
       components.push_back(
           {mt.stderr_ * mt.stderr_ / (st.mean * st.mean), mt.n - 1});
       components.push_back(
