@@ -15,3 +15,11 @@ if(MTMARL_BUILD_TESTS)
             ${PROJECT_SOURCE_DIR})
   set_tests_properties(docs_figures_test PROPERTIES LABELS unit TIMEOUT 60)
 endif()
+if(MTMARL_BUILD_TESTS)
+  # No tracked source or doc file cites the developers' specs (they do not
+  # ship); the facts live in docs/.
+  add_test(NAME no_spec_refs_test
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/no_spec_refs_test.py
+            ${PROJECT_SOURCE_DIR})
+  set_tests_properties(no_spec_refs_test PROPERTIES LABELS unit TIMEOUT 60)
+endif()
