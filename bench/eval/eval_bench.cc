@@ -6,10 +6,10 @@
 // evaluator used before the executor; "reference").
 //
 // RWARE: a random policy makes agents collide within ~3 steps, and any
-// collision ends a Jumanji RWARE episode (envs spec §2), so the comparison
-// would measure episode set-up. By default the bench therefore lowers the
-// FORWARD logit of the policy head by 1e4 on RWARE (--rware-still): agents
-// turn, load and wait but never move, nobody collides, and every episode
+// collision ends a Jumanji RWARE episode (docs/envs-rware.md, 'Rules'), so the
+// comparison would measure episode set-up. By default the bench therefore
+// lowers the FORWARD logit of the policy head by 1e4 on RWARE (--rware-still):
+// agents turn, load and wait but never move, nobody collides, and every episode
 // runs to its 500-step time limit. The model's work per step is the same as
 // for any other weights. --rware-still=false measures the random policy.
 //

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The Python PyTorch peer of mtmarl's training core, for bench/run_all.sh.
 
-The same Sable/Oryx network (models spec §1: retention encoder over the agents
+The same Sable/Oryx network (docs/models.md, 'Network': retention encoder over the agents
 of a step with temporal memory, causal decoder with self- and cross-retention,
 policy head, HL-Gauss Q head) and the same BC / CQL updates, written the way a
 researcher would in PyTorch, timed on synthetic batches of the same shape as

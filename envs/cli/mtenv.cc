@@ -462,8 +462,9 @@ absl::Status CmdRender(const std::string& target, const std::string& policy,
   return absl::OkStatus();
 }
 
-// The spec's rough return estimates (envs.md §5, marked [INF] there), for the
-// expert-table's reference column; "-" where §5 gives none.
+// Rough expert-return targets, inferred from the reference environments (not
+// measured; docs/envs.md, 'Expert returns'), for the expert table's "rough
+// target" column; "-" where there is none.
 std::string SpecEstimate(const Task& t) {
   const std::string& f = t.family;
   const std::string& sc = t.scenario;
@@ -513,7 +514,7 @@ std::string EpisodeInfoSummary(const Task& t,
 // One Markdown table over every (or one family's) registered task: expert
 // and random returns over `episodes` episodes each (episode e: env instance
 // e, policy Rng (seed, e + 2^40); see RunEpisodes), the family's success
-// measure, and the spec's estimate. Results do not depend on --threads.
+// measure, and the rough target. Results do not depend on --threads.
 absl::Status CmdExpertTable(int episodes, const std::string& env_filter,
                             uint64_t seed, int threads) {
   if (episodes < 1)
@@ -540,7 +541,7 @@ absl::Status CmdExpertTable(int episodes, const std::string& env_filter,
   absl::StrAppend(&out,
                   "| task | split | agents | expert return (mean ± std) | "
                   "expert length | expert success | random return (mean ± "
-                  "std) | random success | spec §5 estimate |\n");
+                  "std) | random success | rough target |\n");
   absl::StrAppend(&out, "|---|---|---|---|---|---|---|---|---|\n");
   for (const Task* t : tasks) {
     const int k = std::min(threads, episodes);
@@ -653,7 +654,7 @@ int Main(int argc, char** argv) {
       "expert-table",
       "Markdown table, one row per task: expert and random return (mean ± "
       "std), length, success (LBF food eaten, RWARE deliveries, Connector "
-      "agents connected, SMAX win rate) and the spec's §5 estimate");
+      "agents connected, SMAX win rate) and a rough target return");
   table->add_option("--episodes", table_episodes,
                     "Episodes per task and policy (default 320)");
   table->add_option("--env", env_filter, "Only this family");

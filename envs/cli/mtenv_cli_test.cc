@@ -203,7 +203,7 @@ TEST_F(MtenvTest, RenderRolloutAndExpertTable) {
   CmdRun table = Mtenv("expert-table --episodes 3 --env lbf");
   ASSERT_EQ(table.code, 0) << table.err;
   EXPECT_THAT(table.out, HasSubstr("| lbf/17x17-8p-10f | test | 8 | "));
-  EXPECT_THAT(table.out, HasSubstr("| 0.95–1.0 |"));  // the spec's estimate
+  EXPECT_THAT(table.out, HasSubstr("| 0.95–1.0 |"));  // the rough target
   // Header (1 line + blank), table header (2), 9 rows.
   EXPECT_EQ(std::count(table.out.begin(), table.out.end(), '\n'), 4 + 9);
   CmdRun smax = Mtenv("expert-table --episodes 2 --env smax --threads 2");

@@ -1,4 +1,4 @@
-# envs/connector/: Jumanji Connector (spec envs.md §3), its §5.3 expert and the
+# envs/connector/: Jumanji Connector (docs/envs-connector.md, 'Behaviour'), its expert (docs/envs-connector.md, 'Expert') and the
 # 21 paper tasks. See docs/envs-connector.md.
 set(_connector_deps mtmarl_envs_core mtmarl_common absl::status absl::statusor absl::strings
     absl::span nlohmann_json::nlohmann_json)

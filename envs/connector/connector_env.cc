@@ -1,6 +1,7 @@
 // File: envs/connector/connector_env.cc
 //
-// Connector rules, generator, observation and scenario JSON (spec envs.md §3).
+// Connector rules, generator, observation and scenario JSON
+// (docs/envs-connector.md, 'Behaviour').
 #include "envs/connector/connector_env.h"
 
 #include <algorithm>
@@ -467,7 +468,8 @@ void ConnectorEnv::Step(absl::Span<const int32_t> actions,
     }
   }
   for (int k = 0; k < n; ++k) after[k] = pos[k] == target[k];
-  // 3. DenseRewardFn; the team reward is the mean (spec §8 c).
+  // 3. DenseRewardFn; the team reward is the mean (docs/envs-connector.md,
+  // 'Behaviour').
   ConnectorDenseReward(config_, connected_before_, connected_after_, rewards);
   float sum = 0.f;
   for (int k = 0; k < n_; ++k) sum += rewards[k];

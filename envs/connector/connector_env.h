@@ -1,10 +1,11 @@
 // File: envs/connector/connector_env.h
 //
 // ConnectorEnv: the C++ version of Jumanji's `Connector` with og-marl's
-// `VectorConnectorWrapper` observation (spec envs.md §3). N agents route wires
-// from their heads to their targets on a G x G grid; every move leaves a
-// permanent trail. Per-agent DenseRewardFn rewards (+1 on connection, -0.03
-// per step while unconnected); the team reward is their mean (§8 c).
+// `VectorConnectorWrapper` observation (docs/envs-connector.md, 'Behaviour'). N
+// agents route wires from their heads to their targets on a G x G grid; every
+// move leaves a permanent trail. Per-agent DenseRewardFn rewards (+1 on
+// connection, -0.03 per step while unconnected); the team reward is their mean
+// (docs/envs-connector.md, 'Behaviour').
 //
 // Owns: the episode state (padded grid, agents, masks, cached float planes for
 // the observation), its RNG, and the generator's walk solution of the current
@@ -31,11 +32,13 @@
 namespace mtmarl::envs {
 
 // Every parameter of one Connector task. Defaults are Jumanji's Connector
-// defaults except the time limit, which follows this project's T = G² (§8 c).
+// defaults except the time limit, which follows this project's T = G²
+// (docs/envs-connector.md, 'Config').
 struct ConnectorConfig {
   int grid_size = 10;   // G: the grid is G x G. 3 <= G <= 128.
   int num_agents = 10;  // N: 1 <= N <= 84 and 4N <= G².
-  // Steps before the episode ends; 0 means G² (spec §8 c, every paper task).
+  // Steps before the episode ends; 0 means G² (docs/envs-connector.md,
+  // 'Config', every paper task).
   int time_limit = 0;
   // Chebyshev radius of the observation window: (2 fov + 1)² cells per plane.
   // 2 (5x5) for every paper task (og-marl VectorConnectorWrapper); 1..8.
@@ -56,13 +59,13 @@ struct ConnectorConfig {
   static absl::StatusOr<ConnectorConfig> FromJson(const nlohmann::json& json);
 };
 
-// Cell values of the Jumanji encoding (spec §3.1).
+// Cell values of the Jumanji encoding (docs/envs-connector.md, 'Behaviour').
 inline constexpr int kConnectorEmpty = 0;
 inline int ConnectorPathValue(int agent) { return 1 + 3 * agent; }
 inline int ConnectorHeadValue(int agent) { return 2 + 3 * agent; }
 inline int ConnectorTargetValue(int agent) { return 3 + 3 * agent; }
 
-// Actions (spec §3.1): the order differs from LBF.
+// Actions (docs/envs-connector.md, 'Behaviour'): the order differs from LBF.
 enum ConnectorAction : int32_t {
   kConnectorNoop = 0,
   kConnectorUp = 1,
@@ -72,7 +75,7 @@ enum ConnectorAction : int32_t {
 };
 inline constexpr int kConnectorNumActions = 5;
 
-// DenseRewardFn (spec §3.2 step 3): per agent
+// DenseRewardFn (docs/envs-connector.md, 'Behaviour'): per agent
 // r_k = connected_reward [!before_k && after_k] + timestep_reward [!before_k].
 inline void ConnectorDenseReward(const ConnectorConfig& config,
                                  absl::Span<const uint8_t> connected_before,
@@ -138,13 +141,14 @@ class ConnectorEnv : public Env, public PaddedObservationWriter {
   Cell target(int agent) const { return ToCell(target_[agent]); }
   Cell start(int agent) const { return ToCell(start_[agent]); }
   bool connected(int agent) const { return pos_[agent] == target_[agent]; }
-  // done_k = connected or no valid move (spec §3.2 step 5).
+  // done_k = connected or no valid move (docs/envs-connector.md, 'Behaviour').
   bool agent_done(int agent) const { return done_[agent] != 0; }
   // True once the episode ended (terminated or truncated) until Reset().
   bool terminal() const { return terminal_; }
   bool truncated() const { return truncated_; }
-  // Upstream per-agent discount of the last transition (spec §3.2 step 6):
-  // at LAST all 0; otherwise 1 - done_k. After Reset/FromJson: all 1.
+  // Upstream per-agent discount of the last transition (docs/envs-connector.md,
+  // 'Behaviour'): at LAST all 0; otherwise 1 - done_k. After Reset/FromJson:
+  // all 1.
   void WriteDiscounts(absl::Span<float> out) const;
   // Upstream extras: num_connections, ratio_connections, total_path_length
   // (PATH cells + N).
@@ -174,7 +178,8 @@ class ConnectorEnv : public Env, public PaddedObservationWriter {
   int target_index(int agent) const { return target_[agent]; }
   // Flat-index offset of each action (NOOP, UP, RIGHT, DOWN, LEFT).
   int move_offset(int action) const { return offsets_[action]; }
-  // Valid move of `agent` into padded cell `index` (spec §3.1).
+  // Valid move of `agent` into padded cell `index` (docs/envs-connector.md,
+  // 'Behaviour').
   bool CanEnter(int agent, int index) const {
     const uint8_t v = grid_[index];
     return (v == kConnectorEmpty || v == ConnectorTargetValue(agent)) &&
@@ -186,7 +191,7 @@ class ConnectorEnv : public Env, public PaddedObservationWriter {
   void Configure(const ConnectorConfig& config);  // sizes every buffer
   void ClearGrid(bool planes = true);             // empties the interior
   void SetCell(int index, uint8_t value);  // keeps the float planes in sync
-  void Generate();                         // RandomWalkGenerator (§3.5)
+  void Generate();  // RandomWalkGenerator (docs/envs-connector.md, 'Behaviour')
   bool GenerateOnce();
   // keep_done: skip agents already done (valid within an episode).
   void RefreshMasksAndDone(bool keep_done = false);

@@ -1,4 +1,5 @@
-// Rule, golden (spec envs.md §6.3), JSON and determinism tests of ConnectorEnv.
+// Rule, golden (docs/envs-connector.md, 'Tests'), JSON and determinism tests of
+// ConnectorEnv.
 #include "envs/connector/connector_env.h"
 
 #include <set>

@@ -1,7 +1,8 @@
 // File: envs/connector/connector_expert.h
 //
-// The scripted Connector expert of spec envs.md §5.3: prioritised,
-// vertex-disjoint shortest paths over the full state (a centralised oracle).
+// The scripted Connector expert (docs/envs-connector.md, 'Expert'):
+// prioritised, vertex-disjoint shortest paths over the full state (a
+// centralised oracle).
 //
 // Planning (at Reset, and again when the state leaves the plan):
 //   1. Prioritised BFS: agents ordered by head-target Manhattan distance,

@@ -1,4 +1,5 @@
-// Tests of the §5.3 Connector expert: plans, legality, determinism, strength.
+// Tests of the Connector expert (docs/envs-connector.md, 'Expert'): plans,
+// legality, determinism, strength.
 #include "envs/connector/connector_expert.h"
 
 #include <set>

@@ -60,7 +60,8 @@ std::vector<Task> ConnectorTasks() {
     config.grid_size = row.g;
     config.num_agents = row.n;
     config.time_limit =
-        row.g * row.g;  // T = G² (spec §8 c), written explicitly
+        row.g *
+        row.g;  // T = G² (docs/envs-connector.md, 'Config'), written explicitly
     config.fov = 2;
     tasks.push_back(MakeConnectorTask(
         absl::StrCat(row.g, "x", row.g, "x", row.n, "a"), row.split, config));

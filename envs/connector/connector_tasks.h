@@ -1,11 +1,13 @@
 // File: envs/connector/connector_tasks.h
 //
-// The 21 Connector tasks of the paper (spec envs.md §3.6): 10 train and 11
-// test, each a ConnectorConfig with T = G² (§8 c), fov 2 (54 features), the
+// The 21 Connector tasks of the paper (docs/envs-connector.md, 'Behaviour'): 10
+// train and 11 test, each a ConnectorConfig with T = G²
+// (docs/envs-connector.md, 'Config'), fov 2 (54 features), the
 // RandomWalkGenerator, per-agent DenseRewardFn rewards whose mean is the team
-// reward, HL-Gauss value support [-1, 1], and the §5.3 expert. Task names are
-// "connector/<G>x<G>x<N>a". The returned tasks are independent values; the
-// registry (envs/registry) owns the shared copies. Thread-safe.
+// reward, HL-Gauss value support [-1, 1], and the expert of
+// docs/envs-connector.md, 'Expert'. Task names are "connector/<G>x<G>x<N>a".
+// The returned tasks are independent values; the registry (envs/registry) owns
+// the shared copies. Thread-safe.
 #ifndef MTMARL_ENVS_CONNECTOR_CONNECTOR_TASKS_H_
 #define MTMARL_ENVS_CONNECTOR_CONNECTOR_TASKS_H_
 

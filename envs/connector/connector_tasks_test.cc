@@ -1,4 +1,4 @@
-// The 21 paper tasks of spec envs.md §3.6.
+// The 21 paper tasks of docs/envs-connector.md, 'Behaviour'.
 #include "envs/connector/connector_tasks.h"
 
 #include <set>

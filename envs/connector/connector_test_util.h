@@ -1,7 +1,8 @@
 // File: envs/connector/connector_test_util.h
 //
 // Test-only helpers for the Connector tests: the upstream conftest state
-// (spec envs.md §6.3) as scenario JSON, and a uniform legal-action picker.
+// (docs/envs-connector.md, 'Tests') as scenario JSON, and a uniform
+// legal-action picker.
 #ifndef MTMARL_ENVS_CONNECTOR_CONNECTOR_TEST_UTIL_H_
 #define MTMARL_ENVS_CONNECTOR_CONNECTOR_TEST_UTIL_H_
 

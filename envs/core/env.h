@@ -52,8 +52,8 @@ struct EnvSpec {
 
 // Result of one step (besides the observation/mask, read separately).
 struct StepResult {
-  float team_reward =
-      0.f;  // the reward the paper's return uses (spec §0.2, §8 c)
+  float team_reward = 0.f;  // the reward the paper's return uses (docs/envs.md,
+                            // 'API overview')
   bool terminated = false;  // the env's own end condition
   bool truncated = false;   // time limit reached (and not terminated)
 };

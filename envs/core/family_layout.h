@@ -1,12 +1,12 @@
 // File: envs/core/family_layout.h
 //
 // One observation width and one action space for every task of a family, so a
-// single model trains on all of them (models spec §6.1-6.3). Built from the
-// tasks' ObsBlock lists: each block is padded to its largest count over the
-// tasks with the block's own "absent" value; actions are padded to the largest
-// action count (padded actions are illegal); agents to the largest team N_max.
-// Optionally a one-hot agent id of size N_max is prepended to each row.
-// Immutable after Create; thread-safe.
+// single model trains on all of them (docs/envs.md, 'Padding: `FamilyLayout`
+// and `VecEnv`'). Built from the tasks' ObsBlock lists: each block is padded to
+// its largest count over the tasks with the block's own "absent" value; actions
+// are padded to the largest action count (padded actions are illegal); agents
+// to the largest team N_max. Optionally a one-hot agent id of size N_max is
+// prepended to each row. Immutable after Create; thread-safe.
 #ifndef MTMARL_ENVS_CORE_FAMILY_LAYOUT_H_
 #define MTMARL_ENVS_CORE_FAMILY_LAYOUT_H_
 
@@ -41,7 +41,8 @@ class FamilyLayout {
   void PadObservation(int task_index, int agent, absl::Span<const float> native,
                       absl::Span<float> out) const;
   // Pads all agents: native [N, obs_dim] -> padded [max_agents, obs_width];
-  // rows >= N are all zero (an absent agent, §6.1).
+  // rows >= N are all zero (an absent agent, docs/envs.md, 'LBF
+  // (`envs/lbf/`)').
   void PadObservations(int task_index, absl::Span<const float> native,
                        absl::Span<float> out) const;
   // Pads masks: native [N, A] -> [max_agents, max_actions]; padded actions

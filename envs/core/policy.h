@@ -1,7 +1,7 @@
 // File: envs/core/policy.h
 //
-// Scripted policies: the per-env experts (spec §5) and the behaviour family
-// with a quality knob used to make mixed-quality datasets.
+// Scripted policies: the per-env experts (docs/envs.md, 'Expert returns') and
+// the behaviour family with a quality knob used to make mixed-quality datasets.
 //
 // A Policy may keep per-episode state (e.g. RWARE's plans): call Reset() at
 // every episode start. Act() reads the env's state (experts downcast to their

@@ -1,4 +1,4 @@
-# mtmarl_envs_lbf: Level-Based Foraging (envs spec §1), its expert and tasks.
+# mtmarl_envs_lbf: Level-Based Foraging (docs/envs.md, 'LBF (`envs/lbf/`)'), its expert and tasks.
 mtmarl_cc_library(NAME mtmarl_envs_lbf
   SRCS lbf.cc lbf_expert.cc lbf_tasks.cc
   HDRS lbf.h lbf_expert.h lbf_tasks.h

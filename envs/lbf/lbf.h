@@ -1,19 +1,20 @@
 // File: envs/lbf/lbf.h
 //
 // Level-Based Foraging, a C++ port of Jumanji's LevelBasedForaging-v0 with the
-// VectorObserver Mava uses (envs spec §1). An LbfEnv owns one episode's state
-// (agents and foods as entity lists, no grid array besides an occupancy
-// cache), its config and its Rng; all buffers are sized at construction so
-// Step/Reset/Write* never allocate (FromJson/SetState may, when sizes change).
+// VectorObserver Mava uses (docs/envs.md, 'LBF (`envs/lbf/`)'). An LbfEnv owns
+// one episode's state (agents and foods as entity lists, no grid array besides
+// an occupancy cache), its config and its Rng; all buffers are sized at
+// construction so Step/Reset/Write* never allocate (FromJson/SetState may, when
+// sizes change).
 //
 // Coordinates are (row, col), row 0 at the top. Actions: 0 NOOP, 1 UP, 2 DOWN,
 // 3 LEFT, 4 RIGHT, 5 LOAD. The mask is not enforced: an illegal move fails
 // and LOAD without adjacent food just sets the loading flag.
 //
-// Per-agent rewards are Jumanji's individual r_i (§1.3 step 5); the team
-// reward (StepResult::team_reward) is their sum, which Mava repeats to every
-// agent. terminated = all foods eaten; truncated = step_count >= time_limit
-// and not terminated.
+// Per-agent rewards are Jumanji's individual r_i (docs/envs.md, 'LBF
+// (`envs/lbf/`)'); the team reward (StepResult::team_reward) is their sum,
+// which Mava repeats to every agent. terminated = all foods eaten; truncated =
+// step_count >= time_limit and not terminated.
 //
 // Thread-safety: not thread-safe; distinct instances are independent.
 #ifndef MTMARL_ENVS_LBF_LBF_H_
@@ -34,7 +35,8 @@
 
 namespace mtmarl::envs::lbf {
 
-// Every LBF parameter. Defaults are Jumanji's / Mava's (spec §1.6, §8 a).
+// Every LBF parameter. Defaults are Jumanji's / Mava's (docs/envs.md, 'LBF
+// (`envs/lbf/`)').
 struct LbfConfig {
   int grid_size = 8;        // G: side of the square grid
   int num_agents = 2;       // P
@@ -99,9 +101,9 @@ class LbfEnv : public Env, public PaddedObservationWriter {
   void Seed(uint64_t seed, uint64_t instance) override {
     rng_.Seed(seed, instance);
   }
-  // Draws a new episode (spec §1.5). RNG draws, in order: food cells, agent
-  // cells (partial Fisher-Yates over food-free cells), agent levels, food
-  // levels (none with force_coop).
+  // Draws a new episode (docs/envs.md, 'LBF (`envs/lbf/`)'). RNG draws, in
+  // order: food cells, agent cells (partial Fisher-Yates over food-free cells),
+  // agent levels, food levels (none with force_coop).
   void Reset() override;
   void Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
             StepResult* result) override;

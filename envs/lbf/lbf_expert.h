@@ -1,8 +1,9 @@
 // File: envs/lbf/lbf_expert.h
 //
-// The scripted LBF expert (envs spec §5.1): a centralised oracle over the
-// full LbfEnv state that assigns coalitions of agents to foods, walks them to
-// reserved cells next to the food and makes them LOAD on the same step.
+// The scripted LBF expert (docs/envs.md, 'LBF (`envs/lbf/`)'): a centralised
+// oracle over the full LbfEnv state that assigns coalitions of agents to foods,
+// walks them to reserved cells next to the food and makes them LOAD on the same
+// step.
 //
 //  * Commitment: a coalition (food, agents, one reserved 4-neighbour cell
 //    each) stays committed until its food is eaten. Free agents are assigned

@@ -1,7 +1,8 @@
 // File: envs/lbf/lbf_tasks.h
 //
-// The 9 LBF tasks of the paper (envs spec §1.6): 5 train, 4 test, all with
-// fov 2 (5x5 view), Lmax 2, force_coop false, T = 100 (spec §8 a). Descriptor
+// The 9 LBF tasks of the paper (docs/envs.md, 'LBF (`envs/lbf/`)'): 5 train, 4
+// test, all with fov 2 (5x5 view), Lmax 2, force_coop false, T = 100
+// (docs/envs.md, 'LBF (`envs/lbf/`)'). Descriptor
 // {"max_level", Lmax}, {"agents", P}; HL-Gauss value support [-1, 1].
 // Returns a fresh table on each call (the registry keeps one copy).
 #ifndef MTMARL_ENVS_LBF_LBF_TASKS_H_

@@ -1,5 +1,5 @@
-// Tests for LBF: the golden cases of envs spec §6.1 and rule tests on
-// hand-placed states.
+// Tests for LBF: the upstream golden cases (docs/envs.md, 'LBF (`envs/lbf/`)')
+// and rule tests on hand-placed states.
 #include "envs/lbf/lbf.h"
 
 #include <cmath>
@@ -24,7 +24,8 @@ using ::testing::ElementsAre;
 using ::testing::ElementsAreArray;
 using ::testing::HasSubstr;
 
-// The common setup of spec §6.1 (Jumanji conftest.py) on a 6x6 grid.
+// The common setup of the upstream golden tests (Jumanji conftest.py) on a 6x6
+// grid.
 std::unique_ptr<LbfEnv> GoldenEnv(int fov = 2, int time_limit = 100) {
   json scenario = {{"family", "lbf"},
                    {"config",

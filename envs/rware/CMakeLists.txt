@@ -1,5 +1,5 @@
-# mtmarl_envs_rware: Jumanji RobotWarehouse (spec envs.md §2), its 20 paper
-# tasks (§2.7) and the scripted expert (§5.2).
+# mtmarl_envs_rware: Jumanji RobotWarehouse (docs/envs-rware.md, 'Rules'), its 20 paper
+# tasks (docs/envs-rware.md, 'Rules') and the scripted expert (docs/envs-rware.md, 'Expert').
 set(_rware_deps mtmarl_common absl::status absl::statusor absl::strings absl::span
     nlohmann_json::nlohmann_json)
 if(TARGET mtmarl_envs_core)

@@ -1,13 +1,14 @@
 // File: envs/rware/rware_env.h
 //
-// RwareEnv: the C++ version of Jumanji's `RobotWarehouse-v0` (spec envs.md
-// §2), quirks included: agents are processed sequentially in index order
-// against the grid as already changed by lower indices; any agent collision
-// (two agents in one cell, a swap, or a lower-index agent following a higher
-// one) terminates the episode; a NOOP (or a masked action turned into NOOP)
-// drops a carried shelf on a shelf slot; the time limit is reported upstream
-// as a termination (discount 0) while StepResult reports it as `truncated`
-// (spec §8 e). One shared reward, +1 per delivery, repeated to every agent.
+// RwareEnv: the C++ version of Jumanji's `RobotWarehouse-v0`
+// (docs/envs-rware.md, 'Rules'), quirks included: agents are processed
+// sequentially in index order against the grid as already changed by lower
+// indices; any agent collision (two agents in one cell, a swap, or a
+// lower-index agent following a higher one) terminates the episode; a NOOP (or
+// a masked action turned into NOOP) drops a carried shelf on a shelf slot; the
+// time limit is reported upstream as a termination (discount 0) while
+// StepResult reports it as `truncated` (docs/envs.md, 'Episode ends'). One
+// shared reward, +1 per delivery, repeated to every agent.
 //
 // Owns: the episode state (agents, shelves, request queue, the two grid
 // channels padded by the sensor range so the observation window needs no
@@ -36,7 +37,7 @@
 namespace mtmarl::envs {
 
 // Every parameter of one RWARE task. Defaults are the paper's tiny-2ag
-// (spec §2.7, §8 b): h = 8, sensor range 1, Q = N, T = 500.
+// (docs/envs-rware.md, 'Rules'): h = 8, sensor range 1, Q = N, T = 500.
 struct RwareConfig {
   int shelf_rows = 1;     // R: rows of shelf blocks, 1..16
   int shelf_columns = 3;  // C: columns of shelf blocks, odd, 1..31
@@ -45,13 +46,15 @@ struct RwareConfig {
   int num_agents = 2;  // N: 1..255 and N <= H*W
   int sensor_range =
       1;  // window radius: (2r+1)² cells, 0..5 (1 for every paper task)
-  int request_queue_size =
-      2;  // Q: requested shelves, 1 <= Q < #shelves (Q = N, §8 b)
-  int time_limit = 500;  // T: steps per episode, >= 1 (§8 b)
+  int request_queue_size = 2;  // Q: requested shelves, 1 <= Q < #shelves (Q =
+                               // N, docs/envs-rware.md, 'Rules')
+  int time_limit =
+      500;  // T: steps per episode, >= 1 (docs/envs-rware.md, 'Rules')
 
   int rows() const { return (column_height + 1) * shelf_rows + 2; }  // H
   int cols() const { return 3 * shelf_columns + 1; }                 // W
-  // Number of shelf slots (= number of shelves) of the layout (§2.1).
+  // Number of shelf slots (= number of shelves) of the layout
+  // (docs/envs-rware.md, 'Rules').
   int NumShelves() const;
   // 8 + 5 (S² - 1) + 2 S² with S = 2 r + 1 (66 for r = 1).
   int ObsDim() const {
@@ -68,7 +71,7 @@ struct RwareConfig {
   bool operator==(const RwareConfig& o) const;
 };
 
-// Actions (spec §2.3).
+// Actions (docs/envs-rware.md, 'Rules').
 enum RwareAction : int32_t {
   kRwareNoop = 0,
   kRwareForward = 1,
@@ -78,8 +81,8 @@ enum RwareAction : int32_t {
 };
 inline constexpr int kRwareNumActions = 5;
 
-// Directions (spec §2.2): UP = row-1, RIGHT = col+1, DOWN = row+1, LEFT =
-// col-1.
+// Directions (docs/envs-rware.md, 'Rules'): UP = row-1, RIGHT = col+1, DOWN =
+// row+1, LEFT = col-1.
 enum RwareDir : int8_t {
   kRwareUp = 0,
   kRwareRightDir = 1,
@@ -161,14 +164,15 @@ class RwareEnv final : public Env, public PaddedObservationWriter {
   int ShelfAt(int x, int y) const {
     return static_cast<int>(shelf_grid_[Pad(x, y)]) - 1;
   }
-  // The cached action mask used to filter the next step's actions (§2.4).
+  // The cached action mask used to filter the next step's actions
+  // (docs/envs-rware.md, 'Rules').
   bool Legal(int agent, int action) const {
     return mask_[agent * kRwareNumActions + action] != 0;
   }
   bool terminated() const { return terminated_; }
   bool truncated() const { return truncated_; }
   // Upstream (Jumanji) discount of the last step: 0 after any episode end,
-  // the time limit included (spec §2.4 step 5, RW-4), else 1.
+  // the time limit included (docs/envs-rware.md, 'Rules', RW-4), else 1.
   float upstream_discount() const {
     return (terminated_ || truncated_) ? 0.f : 1.f;
   }

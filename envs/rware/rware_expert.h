@@ -1,20 +1,21 @@
 // File: envs/rware/rware_expert.h
 //
-// The scripted RWARE expert (spec envs.md §5.2): a centralised oracle that
-// assigns requested shelves to idle agents (greedy by distance) and plans each
-// agent's whole delivery cycle -- walk under the shelf, TOGGLE_LOAD, drive to a
-// goal, drive to a free shelf slot, TOGGLE_LOAD to drop, park there -- with
-// prioritised space-time A* over (cell, direction, time) against a reservation
-// table that holds every agent's future cells up to the time limit plus a
-// "parked from t on, forever" mark at each plan's last cell.
+// The scripted RWARE expert (docs/envs-rware.md, 'Expert'): a centralised
+// oracle that assigns requested shelves to idle agents (greedy by distance) and
+// plans each agent's whole delivery cycle -- walk under the shelf, TOGGLE_LOAD,
+// drive to a goal, drive to a free shelf slot, TOGGLE_LOAD to drop, park there
+// -- with prioritised space-time A* over (cell, direction, time) against a
+// reservation table that holds every agent's future cells up to the time limit
+// plus a "parked from t on, forever" mark at each plan's last cell.
 //
 // Safety rules (they make the plans collision-free under Jumanji's sequential
-// semantics, §2.4): an agent never enters a cell another agent occupies at the
-// start of the step (no following, no swaps), nor one another agent occupies
-// at the end of the step, and nobody may enter a cell right after its
-// occupant leaves it. Loaded agents move only on highways plus their own
-// pickup and drop slots (so FORWARD is never masked), and never NOOP on a
-// shelf slot (they wait by turning, §2.4 quirk).
+// semantics, docs/envs-rware.md, 'Rules'): an agent never enters a cell another
+// agent occupies at the start of the step (no following, no swaps), nor one
+// another agent occupies at the end of the step, and nobody may enter a cell
+// right after its occupant leaves it. Loaded agents move only on highways plus
+// their own pickup and drop slots (so FORWARD is never masked), and never NOOP
+// on a shelf slot (they wait by turning, a quirk of docs/envs-rware.md,
+// 'Rules').
 //
 // Deviations (e.g. the random actions of MakeQualityPolicy, or a state loaded
 // from JSON) are detected by comparing every agent with its plan; a deviating

@@ -1,7 +1,7 @@
 // File: envs/rware/rware_expert_test.cc
 //
-// The RWARE expert (spec envs.md §5.2): it only takes legal actions, never
-// collides on its own, delivers far more than a random policy, is
+// The RWARE expert (docs/envs-rware.md, 'Expert'): it only takes legal actions,
+// never collides on its own, delivers far more than a random policy, is
 // deterministic, and mixes with random actions through MakeQualityPolicy.
 #include "envs/rware/rware_expert.h"
 

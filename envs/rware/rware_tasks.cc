@@ -17,8 +17,9 @@ struct SizeRow {
   int shelf_rows;
   int shelf_columns;
 };
-// §2.1: tiny..xlarge from the original RWARE / Mava; giant, colossal, titanic
-// are this project's decision (§8 b).
+// docs/envs-rware.md, 'Rules': tiny..xlarge from the original RWARE / Mava;
+// giant, colossal, titanic are this project's decision (docs/envs-rware.md,
+// 'Rules').
 constexpr SizeRow kSizes[] = {
     {"tiny", 1, 3},   {"small", 2, 3}, {"medium", 2, 5},   {"large", 3, 5},
     {"xlarge", 4, 5}, {"giant", 4, 7}, {"colossal", 5, 7}, {"titanic", 5, 9}};

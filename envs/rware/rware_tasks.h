@@ -1,6 +1,6 @@
 // File: envs/rware/rware_tasks.h
 //
-// The 20 RWARE tasks of the paper (spec envs.md §2.7, §8 b): 8 train and 12
+// The 20 RWARE tasks of the paper (docs/envs-rware.md, 'Rules'): 8 train and 12
 // test, in the scenario table's order. Every task has column height 8, sensor
 // range 1 (observation width 66), Q = N, T = 500 and HL-Gauss value support
 // [-20, 20]; its descriptor is {shelves, agents}. The registry joins this table

@@ -1,7 +1,8 @@
 // File: envs/rware/rware_test.cc
 //
-// RWARE rules: the golden cases of spec envs.md §6.2, rule tests on hand-placed
-// states, the layout and task table, determinism, JSON round trip and errors.
+// RWARE rules: the upstream golden cases (docs/envs-rware.md, 'Rules'), rule
+// tests on hand-placed states, the layout and task table, determinism, JSON
+// round trip and errors.
 #include <algorithm>
 #include <memory>
 #include <set>
@@ -26,7 +27,8 @@ using ::testing::ElementsAreArray;
 using ::testing::HasSubstr;
 using json = nlohmann::json;
 
-// Common setup of §6.2: 5x10 grid, 8 shelves, 2 agents, Q = 4, T = 10.
+// Common setup of the upstream golden tests: 5x10 grid, 8 shelves, 2 agents, Q
+// = 4, T = 10.
 RwareConfig GoldenConfig() {
   RwareConfig c;
   c.shelf_rows = 1;
@@ -201,7 +203,8 @@ TEST(RwareGoldenTest, Rw4TimeLimitIsLastWithDiscountZero) {
     EXPECT_EQ(env->upstream_discount(), 1.f);
   }
   const StepResult r = DoStep(*env, {kRwareNoop, kRwareNoop});
-  EXPECT_TRUE(r.truncated);  // §8 e: the time limit is the truncated flag
+  EXPECT_TRUE(r.truncated);  // docs/envs.md, 'Episode ends': the time limit is
+                             // the truncated flag
   EXPECT_FALSE(r.terminated);
   EXPECT_EQ(env->upstream_discount(), 0.f);  // upstream reports a termination
   EXPECT_EQ(env->step_count(), 10);
@@ -502,7 +505,8 @@ TEST(RwareDeterminismTest, SameSeedSameTrajectoryIncludingResets) {
   EXPECT_EQ(a->ToJson(), b->ToJson());
 }
 
-// The observation of §2.5 computed naively from the public state accessors.
+// The observation (docs/envs-rware.md, 'Rules') computed naively from the
+// public state accessors.
 std::vector<float> ReferenceObs(const RwareEnv& env, int i) {
   std::vector<float> o(66, 0.f);
   const RwareAgent& a = env.agent(i);

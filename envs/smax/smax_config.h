@@ -1,10 +1,10 @@
 // File: envs/smax/smax_config.h
 //
 // SmaxConfig: every parameter of the marine-only SMAX environment (JaxMARL
-// HeuristicEnemySMAX, spec envs.md §4), with the paper's values as defaults,
-// plus its JSON form (ToJson / FromJson, strict: unknown keys and values out
-// of range are INVALID_ARGUMENT naming the field and the expected value).
-// Plain data; thread-compatible.
+// HeuristicEnemySMAX, docs/envs-smax.md, 'Behaviour'), with the paper's values
+// as defaults, plus its JSON form (ToJson / FromJson, strict: unknown keys and
+// values out of range are INVALID_ARGUMENT naming the field and the expected
+// value). Plain data; thread-compatible.
 #ifndef MTMARL_ENVS_SMAX_SMAX_CONFIG_H_
 #define MTMARL_ENVS_SMAX_SMAX_CONFIG_H_
 
@@ -25,7 +25,8 @@ inline constexpr int kSmaxStopAction = 4;
 inline constexpr int kSmaxUnitFeatures = 7 + kSmaxNumUnitTypes;
 inline constexpr int kSmaxOwnFeatures = 4 + kSmaxNumUnitTypes;
 
-// Stats of one unit type (spec §4.1). Speeds are per second of game time.
+// Stats of one unit type (docs/envs-smax.md, 'Behaviour'). Speeds are per
+// second of game time.
 struct SmaxUnitType {
   std::string name;
   float speed = 0.f;         // distance per second (a tick is time_per_step s)
@@ -38,7 +39,7 @@ struct SmaxUnitType {
 };
 
 // The six JaxMARL unit types in index order: marine, marauder, stalker,
-// zealot, zergling, hydralisk (spec §4.1 tables).
+// zealot, zergling, hydralisk (docs/envs-smax.md, 'Behaviour').
 std::array<SmaxUnitType, kSmaxNumUnitTypes> DefaultSmaxUnitTypes();
 
 struct SmaxConfig {
@@ -56,7 +57,7 @@ struct SmaxConfig {
   // false (default): legacy JaxMARL <= v0.1.0 (dead units move and take part
   // in push-apart; raw last_attack and cooldown features). true: JaxMARL HEAD
   // (commits d0c5a42, fc58928): only living units move / push, normalised
-  // last_attack and cooldown features. Spec §8 d.
+  // last_attack and cooldown features. docs/envs-smax.md, 'Behaviour'.
   bool head_semantics = false;
   bool enemy_shoots = true;  // heuristic enemies may attack
   std::string attack_mode =

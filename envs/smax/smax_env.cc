@@ -14,7 +14,7 @@
 namespace mtmarl::envs {
 namespace {
 
-// Unit vectors of the movement actions 0..3 (spec §4.3).
+// Unit vectors of the movement actions 0..3 (docs/envs-smax.md, 'Behaviour').
 constexpr float kMoveX[4] = {0.f, 1.f, 0.f, -1.f};
 constexpr float kMoveY[4] = {1.f, 0.f, -1.f, 0.f};
 
@@ -318,7 +318,7 @@ void SmaxEnv::ComputeHeuristicEnemyActions(absl::Span<int32_t> out) {
   for (int e = 0; e < m_; ++e) {
     const int u = n_ + e;
     // A dead enemy's observation is all zeros: own position (0, 0), type 0,
-    // nothing visible (spec §4.6 notes).
+    // nothing visible (docs/envs-smax.md, 'Behaviour').
     const bool self_alive = alive_[u] != 0;
     const float ox = self_alive ? px_[u] : 0.f;
     const float oy = self_alive ? py_[u] : 0.f;

@@ -1,16 +1,17 @@
 // File: envs/smax/smax_env.h
 //
 // SmaxEnv: the marine-only SMAX environment of JaxMARL's HeuristicEnemySMAX
-// (spec envs.md §4) in C++. N allies are the agents; M enemies follow the
-// built-in "closest" heuristic (§4.6). Continuous 32x32 map, coordinates
-// (x, y), 8 world ticks per env step with simultaneous movement, shooting,
-// wall deaths and push-apart. Legacy JaxMARL (<= v0.1.0) semantics by
-// default, JaxMARL HEAD semantics with SmaxConfig::head_semantics (§8 d).
+// (docs/envs-smax.md, 'Behaviour') in C++. N allies are the agents; M enemies
+// follow the built-in "closest" heuristic (docs/envs-smax.md, 'Behaviour').
+// Continuous 32x32 map, coordinates (x, y), 8 world ticks per env step with
+// simultaneous movement, shooting, wall deaths and push-apart. Legacy JaxMARL
+// (<= v0.1.0) semantics by default, JaxMARL HEAD semantics with
+// SmaxConfig::head_semantics (docs/envs-smax.md, 'Behaviour').
 //
 // Owns the full episode state, the heuristic enemies' state and its Rng; all
 // buffers are sized at construction, so Step / Write* allocate nothing.
 // Team reward (identical for every ally): damage share of the enemy team's
-// max health plus won_battle_bonus on a win (spec §4.4 step 4, §0.2).
+// max health plus won_battle_bonus on a win (docs/envs-smax.md, 'Behaviour').
 //
 // Thread-safety: not thread-safe; distinct instances are independent.
 #ifndef MTMARL_ENVS_SMAX_SMAX_ENV_H_
@@ -30,8 +31,9 @@
 namespace mtmarl::envs {
 
 // EnvSpec of a config: obs_dim 13(N-1) + 13M + 10, 5 + M actions, time_limit
-// max_steps + 1 (the most env steps an episode can have, spec §4.4 step 3),
-// blocks "allies" (N-1 x 13), "enemies" (M x 13), "self" (1 x 10), zero pads.
+// max_steps + 1 (the most env steps an episode can have, docs/envs-smax.md,
+// 'Behaviour'), blocks "allies" (N-1 x 13), "enemies" (M x 13), "self" (1 x
+// 10), zero pads.
 EnvSpec MakeSmaxSpec(const SmaxConfig& config);
 
 class SmaxEnv : public Env {

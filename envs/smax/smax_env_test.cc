@@ -1,6 +1,7 @@
-// Tests of SmaxEnv: the golden cases of spec envs.md §6.4 (SX-1, SX-4, SX-5,
-// SX-7 in both modes), rule tests on hand-placed states, determinism, JSON
-// round trip and bad input, and "no heap allocation per step".
+// Tests of SmaxEnv: the upstream golden cases (docs/envs-smax.md,
+// 'Verification'; SX-1, SX-4, SX-5, SX-7 in both modes), rule tests on
+// hand-placed states, determinism, JSON round trip and bad input, and "no heap
+// allocation per step".
 #include "envs/smax/smax_env.h"
 
 #include <cmath>
@@ -28,7 +29,8 @@ using ::testing::Pointwise;
 
 constexpr int kStop = 4;
 
-// The upstream test environment (spec §6.4, test_smax.py create_env).
+// The upstream test environment (docs/envs-smax.md, 'Verification',
+// test_smax.py create_env).
 SmaxConfig GoldenConfig() {
   SmaxConfig c;
   c.num_allies = 5;

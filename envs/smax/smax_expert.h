@@ -1,7 +1,7 @@
 // File: envs/smax/smax_expert.h
 //
-// The scripted SMAX expert of spec envs.md §5.4, "hold, then focus fire": a
-// centralised oracle over SmaxEnv's state (it downcasts the Env).
+// The scripted SMAX expert (docs/envs-smax.md, 'Expert'), "hold, then focus
+// fire": a centralised oracle over SmaxEnv's state (it downcasts the Env).
 //   1. Hold until some enemy is within sight of some living ally; while
 //      holding, allies further than gather_radius from the allies' centroid
 //      step toward it (a tight ball engages with more shooters at once).
@@ -46,10 +46,10 @@ struct SmaxExpertConfig {
                                 // this of the closest ally) waits (0 = off)
   bool allocate = true;  // split ready shooters so that no shot is overkill
   // Team-target rule (step 2). kWeakest: lowest (health, distance to the
-  // allies' centroid), the spec's rule and the default. kClosest: lowest
-  // (distance, health). kMostInRange: most living allies in range of it,
-  // then lowest (health, distance). The planner (smax_planner.h) uses the
-  // other two as candidate variants.
+  // allies' centroid), the rule of docs/envs-smax.md, 'Expert', and the
+  // default. kClosest: lowest (distance, health). kMostInRange: most living
+  // allies in range of it, then lowest (health, distance). The planner
+  // (smax_planner.h) uses the other two as candidate variants.
   enum class TargetRule { kWeakest, kClosest, kMostInRange };
   TargetRule target_rule = TargetRule::kWeakest;
 };

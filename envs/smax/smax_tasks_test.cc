@@ -1,7 +1,7 @@
-// Tests of the SMAX task table (spec §4.7), of the scripted heuristic expert
-// (spec §5.4) and of the task's expert (the rollout planner over it; its own
-// tests are in smax_planner_test.cc): legal, deterministic, and far better
-// than random.
+// Tests of the SMAX task table (docs/envs-smax.md, 'Tasks'), of the scripted
+// heuristic expert (docs/envs-smax.md, 'Expert') and of the task's expert (the
+// rollout planner over it; its own tests are in smax_planner_test.cc): legal,
+// deterministic, and far better than random.
 #include "envs/smax/smax_tasks.h"
 
 #include <map>
@@ -166,7 +166,7 @@ TEST(SmaxExpert, WinsSomeOutnumberedBattles) {
   const Score h = Play(Find("10m_vs_11m"), heuristic.get(), 40);
   EXPECT_GE(h.win_rate, 0.3);
   EXPECT_GE(h.mean_return, 1.2);
-  // The planner (spec §5.4 band for N vs N+1: about 40-80%).
+  // The planner (docs/envs-smax.md, 'Expert': band for N vs N+1: about 40-80%).
   auto expert = Find("10m_vs_11m").make_expert();
   const Score e = Play(Find("10m_vs_11m"), expert.get(), 16);
   EXPECT_GE(e.win_rate, 0.5);

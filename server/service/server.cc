@@ -705,10 +705,11 @@ absl::StatusOr<std::unique_ptr<CoordServer>> CoordServer::Start(
         "--data-dir is required (where the index and blobs live)");
   }
   if (config.lease_ttl_ms < 2 * config.heartbeat_interval_ms) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "lease TTL (", config.lease_ttl_ms,
-        " ms) must be at least twice the heartbeat interval (",
-        config.heartbeat_interval_ms, " ms); the spec recommends 6x"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("lease TTL (", config.lease_ttl_ms,
+                     " ms) must be at least twice the heartbeat interval (",
+                     config.heartbeat_interval_ms,
+                     " ms); 6x is recommended (the defaults)"));
   }
   const bool tls =
       !config.tls_cert_file.empty() || !config.tls_key_file.empty();

@@ -53,7 +53,7 @@ struct ServerConfig {
   std::string listen = "127.0.0.1:7070";
   // Prometheus /metrics listen address; empty = off.
   std::string metrics_listen;
-  // Lease timing (orchestration spec §6.2).
+  // Lease timing (docs/coordinator.md, 'Worker protocol').
   int64_t heartbeat_interval_ms = 10000;
   int64_t lease_ttl_ms = 60000;
   // An idle Synchronize is held up to this long (+-20 % jitter) waiting for

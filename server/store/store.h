@@ -1,7 +1,7 @@
 // File: server/store/store.h
 //
 // Store: the coordinator's SQLite index and its job state machine
-// (orchestration spec §6.1/§6.2, docs/coordinator.md). It owns one writer
+// (docs/coordinator.md, 'Worker protocol'). It owns one writer
 // connection (guarded by a mutex; the only connection that ever writes or
 // checkpoints the WAL) and a pool of read-only connections for list and
 // query RPCs. Every state transition is one BEGIN IMMEDIATE transaction.
@@ -50,7 +50,8 @@ struct StoreConfig {
   std::string synchronous = "NORMAL";
   // Read-only connections for queries.
   int read_connections = 4;
-  // Lease timing (spec §6.2): heartbeat every 10 s, TTL 60 s.
+  // Lease timing (docs/coordinator.md, 'Worker protocol'): heartbeat every 10
+  // s, TTL 60 s.
   int64_t heartbeat_interval_ms = 10000;
   int64_t lease_ttl_ms = 60000;
   // Retry backoff: base * 2^(n-1), capped.
@@ -78,8 +79,8 @@ struct StoreStats {
 class Store {
  public:
   // Opens/creates the database, runs migrations, and grants leases in flight
-  // one TTL of grace (restart rule of spec §6.2). With config.read_only: see
-  // StoreConfig::read_only.
+  // one TTL of grace (restart rule of docs/coordinator.md, 'Worker protocol').
+  // With config.read_only: see StoreConfig::read_only.
   static absl::StatusOr<std::unique_ptr<Store>> Open(const StoreConfig& config);
   ~Store();
 

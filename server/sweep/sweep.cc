@@ -276,7 +276,7 @@ class SweepParser {
   void ParseGrid(const YAML::Node& node);
   void ParseZip(const YAML::Node& node);
   void ParseList(const YAML::Node& node);
-  // Validates a "section.key" path; returns the spec or nullptr (problem
+  // Validates a "section.key" path; returns its SectionSpec or nullptr (problem
   // reported). `extra.*` paths return a generic spec.
   const KeySpec* ResolvePath(const YAML::Node& key_node,
                              std::vector<std::string>* path);

@@ -1,8 +1,9 @@
 // File: worker/algos/algo_config.h
 //
 // AlgoConfig: which offline MARL loss trains the Sable network and its
-// hyperparameters (models spec §2-4, §9), with the paper's defaults, plus
-// the agent-permutation mode of spec §6.2. Plain data, no LibTorch.
+// hyperparameters (docs/models.md, 'Losses'; docs/sweep-file.md, 'Keys'), with
+// the paper's defaults, plus the agent-permutation mode (docs/models.md,
+// 'Losses'). Plain data, no LibTorch.
 #ifndef MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
 #define MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
 
@@ -14,19 +15,19 @@
 namespace mtmarl::algos {
 
 enum class AlgorithmKind {
-  kOryx,  // MT Oryx: sequential ICQ (spec §2)
-  kCql,   // MT CQL-Sable (spec §3)
-  kBc,    // MT BC-Sable (spec §4)
+  kOryx,  // MT Oryx: sequential ICQ (docs/models.md, 'Losses')
+  kCql,   // MT CQL-Sable (docs/models.md, 'Losses')
+  kBc,    // MT BC-Sable (docs/models.md, 'Losses')
 };
 const char* AlgorithmName(AlgorithmKind kind);  // "oryx" | "cql" | "bc"
 absl::StatusOr<AlgorithmKind> ParseAlgorithm(const std::string& name);
 
-// How agent slots are shuffled before every update (spec §6.2).
+// How agent slots are shuffled before every update (docs/models.md, 'Losses').
 enum class PermutationMode {
   kAllSlots,  // paper: one permutation per update over all N_max slots,
               // real and padded together (default)
   kPadsLast,  // per sequence, permute the real agents only; pads stay last
-              // (padding exactly neutral, §1.8)
+              // (padding exactly neutral, docs/models.md, 'Network')
   kNone,      // no shuffling (ablation "no masking and shuffling")
 };
 const char* PermutationName(

@@ -1,16 +1,17 @@
 // File: worker/algos/algorithm.h
 //
 // The one interface of the three offline losses (MT Oryx, MT CQL-Sable,
-// MT BC-Sable; models spec §2-4, §6.4): given the online network (and the
+// MT BC-Sable; docs/models.md, 'Losses'): given the online network (and the
 // target network when the algorithm has one) and a LossBatch, return a
 // differentiable scalar loss and detached metric scalars. The trainer owns
 // optimisation, clipping and the Polyak update.
 //
 // Also the conversion of a sampler data::Batch into a LossBatch on a device
-// (shifted reset flags, masks) and the per-update agent permutation (§6.2).
+// (shifted reset flags, masks) and the per-update agent permutation
+// (docs/models.md, 'Losses').
 //
-// Masking (spec §6.4): critic terms average over positions whose token and
-// next-step token are real agents and whose step was not truncated (a
+// Masking (docs/models.md, 'Losses'): critic terms average over positions whose
+// token and next-step token are real agents and whose step was not truncated (a
 // truncated step's next state is not in the data, so it neither bootstraps
 // into the next episode nor is treated as terminal); policy / BC / CQL terms
 // average over real-agent tokens. Every loss term is averaged within each
@@ -63,10 +64,10 @@ struct LossBatch {
 absl::StatusOr<LossBatch> MakeLossBatch(const data::Batch& batch,
                                         const torch::Device& device);
 
-// Applies the update's agent permutation in place (spec §6.2) to every
-// per-agent field. kAllSlots: one permutation of the N slots for the whole
-// batch; kPadsLast: per sequence, real agents (agent_mask at t = 0) shuffled
-// among themselves, pads kept after them; kNone: nothing.
+// Applies the update's agent permutation in place (docs/models.md, 'Losses') to
+// every per-agent field. kAllSlots: one permutation of the N slots for the
+// whole batch; kPadsLast: per sequence, real agents (agent_mask at t = 0)
+// shuffled among themselves, pads kept after them; kNone: nothing.
 void PermuteAgents(PermutationMode mode, Rng& rng, LossBatch* batch);
 
 enum class ActionRule {

@@ -365,8 +365,9 @@ class AllAlgorithmsTest : public ::testing::TestWithParam<AlgorithmKind> {
   }
 };
 
-// Zero-padded agents after the real ones do not change the loss (spec §1.8,
-// §6.4): the masked means and ICQ batch softmaxes ignore them exactly.
+// Zero-padded agents after the real ones do not change the loss
+// (docs/models.md, 'Network', docs/models.md, 'Losses'): the masked means and
+// ICQ batch softmaxes ignore them exactly.
 TEST_P(AllAlgorithmsTest, PaddingIsNeutral) {
   const ModelConfig mc = Model();
   data::Batch padded = RandomBatch(6, 5, 5, 3, mc.obs_width, mc.num_actions, 1);

@@ -1,5 +1,5 @@
 // MT BC-Sable: autoregressive behaviour cloning, masked cross-entropy of the
-// policy head with teacher-forced actions (models spec §4, §6.4).
+// policy head with teacher-forced actions (docs/models.md, 'Losses').
 #include "worker/algos/algorithm.h"
 
 namespace mtmarl::algos {

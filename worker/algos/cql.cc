@@ -1,4 +1,5 @@
-// MT CQL-Sable: autoregressive CQL on the Sable network (models spec §3, §6.4).
+// MT CQL-Sable: autoregressive CQL on the Sable network (docs/models.md,
+// 'Losses').
 #include "worker/algos/algorithm.h"
 
 namespace mtmarl::algos {

@@ -1,9 +1,9 @@
 // File: worker/algos/hl_gauss.h
 //
-// HL-Gauss value classification (Farebrother et al. 2024; models spec §5):
-// projects scalar targets onto K bins of a fixed support as the Gaussian mass
-// (sigma = ratio * bin width) in each bin, renormalised to the support, and
-// the matching cross-entropy. Pure functions.
+// HL-Gauss value classification (Farebrother et al. 2024; docs/models.md,
+// 'Losses'): projects scalar targets onto K bins of a fixed support as the
+// Gaussian mass (sigma = ratio * bin width) in each bin, renormalised to the
+// support, and the matching cross-entropy. Pure functions.
 #ifndef MTMARL_WORKER_ALGOS_HL_GAUSS_H_
 #define MTMARL_WORKER_ALGOS_HL_GAUSS_H_
 
@@ -19,7 +19,7 @@ struct HlGaussSupport {
 };
 
 // y [...] -> probabilities [..., K]. Targets are clipped to the support first
-// (spec §5 item 1), so the normaliser never underflows.
+// (docs/models.md, 'Losses'), so the normaliser never underflows.
 torch::Tensor HlGaussProject(const torch::Tensor& y, const HlGaussSupport& s);
 
 // Bin centres [K] on y's device.

@@ -1,5 +1,5 @@
-// MT Oryx: sequential (autoregressive) ICQ on the Sable network, models spec
-// §2 with the multi-task masking of §6.4.
+// MT Oryx: sequential (autoregressive) ICQ on the Sable network,
+// with the multi-task masking (docs/models.md, 'Losses').
 #include "worker/algos/algorithm.h"
 
 namespace mtmarl::algos {

@@ -11,9 +11,10 @@
 //   legal         [T, N, A]  |b1   legal-action mask before step t
 //   rewards       [T, N]     <f4   per-agent rewards of step t
 //   team_rewards  [T]        <f4   team reward of step t (the return's reward)
-//   terminated    [T]        |b1   env end condition at step t (envs spec §8 e)
-//   truncated     [T]        |b1   time limit at step t (and not terminated)
-//   rollout       [T]        <i4   rollout (checkpoint) index of the step
+//   terminated    [T]        |b1   env end condition at step t (docs/envs.md,
+//   'Episode ends') truncated     [T]        |b1   time limit at step t (and
+//   not terminated) rollout       [T]        <i4   rollout (checkpoint) index
+//   of the step
 //
 // DatasetWriter streams rows into a directory; DatasetReader opens a finished
 // dataset, checks the manifest against the arrays and verifies every chunk it

@@ -569,7 +569,7 @@ absl::Status Sampler::Fill(Batch* out) {
     }
   }
 
-  // The batch-wide permutation (§6.2).
+  // The batch-wide permutation (docs/models.md, 'Losses').
   for (int k = 0; k < N; ++k) perm_[k] = k;
   auto shuffle_prefix = [&](int n) {
     for (int i = n - 1; i > 0; --i) {

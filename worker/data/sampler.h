@@ -3,7 +3,8 @@
 // The multi-task sampler: the trainer's input. Draws fixed-length windows of
 // T consecutive steps from the datasets of several tasks of ONE env family
 // and writes them, padded to one layout (envs/core/family_layout.h), into a
-// worker/data/batch.h Batch. Implements models spec §6:
+// worker/data/batch.h Batch. Implements (docs/datasets.md, '6. The sampler
+// (trainer input)'):
 //
 //  * how a batch mixes the tasks (TaskSampling):
 //    - kBalanced (the paper's method): with M tasks each batch takes
@@ -19,13 +20,15 @@
 //    segment of rows (a segment = consecutive selected rollouts), so windows
 //    may cross episode boundaries (the dones mark them) but never leave the
 //    selected rollouts or wrap the dataset end.
-//  * padding (§6.1): agents to N_max (zero obs row incl. the id block, legal
+//  * padding (docs/envs.md, 'Padding: `FamilyLayout` and `VecEnv`'): agents to
+//  N_max (zero obs row incl. the id block, legal
 //    only action 0, action 0, reward 0, agent_mask 0), observation entity
 //    blocks to the family's maximum counts with each block's "absent" value,
 //    actions to A_max (padded actions illegal). With `with_agent_id` (off by
 //    default, as the paper) a one-hot agent id of size N_max is added and
 //    stays with its agent when shuffled.
-//  * agent permutation (§6.2): one random permutation of the N_max slots per
+//  * agent permutation (docs/models.md, 'Losses'): one random permutation of
+//  the N_max slots per
 //    batch, shared by every sequence and time step; `pads_last` instead
 //    permutes only the real agents of each sequence (own permutation per
 //    sequence) and keeps padded slots last. Slot k of the output holds
@@ -80,7 +83,7 @@ struct SamplerConfig {
   // Ablation switches (all on = the paper's multi-task method).
   TaskSampling task_sampling = TaskSampling::kBalanced;
   bool mask_padding = true;    // false: agent_mask = 1 on padded slots too
-  bool shuffle_agents = true;  // §6.2 random agent order per update
+  bool shuffle_agents = true;  // random agent order per update
   bool pads_last = false;      // permute real agents only; pads stay last
   bool with_agent_id = false;  // one-hot id of size N_max (og-marl; not paper)
 

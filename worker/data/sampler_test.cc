@@ -93,7 +93,7 @@ TEST_F(SamplerTest, TaskBalancedCountsFollowTheQuotaAndRotation) {
       ASSERT_OK_AND_ASSIGN(
           auto s, Sampler::Create(c, Dirs({all.begin(), all.begin() + M})));
       Batch batch;
-      int counter = 0;  // independent model of §6.5
+      int counter = 0;  // independent model of task balancing
       for (int update = 0; update < 2 * M + 1; ++update) {
         ASSERT_OK(s->Next(&batch));
         ASSERT_EQ(batch.batch_size, B);

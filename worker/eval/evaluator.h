@@ -1,21 +1,21 @@
 // File: worker/eval/evaluator.h
 //
-// The paper's evaluation protocol (models spec §7): a Sable checkpoint run on
-// a set of tasks, 320 episodes per task by default. All episodes of a task
-// are stepped together through one envs::VecEnv in the model's padded family
-// layout; every env step is one batched encoder pass plus one batched decoder
-// pass per agent (autoregressive over agents, native agent order, no
-// permutation), with the recurrent retention state carried across steps.
-// On the CPU this runs through model::SableExecutor (worker/model/
+// The paper's evaluation protocol (docs/models.md, 'Evaluation'): a Sable
+// checkpoint run on a set of tasks, 320 episodes per task by default. All
+// episodes of a task are stepped together through one envs::VecEnv in the
+// model's padded family layout; every env step is one batched encoder pass plus
+// one batched decoder pass per agent (autoregressive over agents, native agent
+// order, no permutation), with the recurrent retention state carried across
+// steps. On the CPU this runs through model::SableExecutor (worker/model/
 // sable_exec.h), elsewhere through the net's recurrent API.
 // Each VecEnv instance plays exactly one episode; finished episodes leave the
 // batch (their rows of the state are dropped), so the memory of a finished
 // episode never leaks into another.
 //
-// Action choice (spec §7, ActionSelection): auto = the algorithm's default
-// (MT Oryx and MT BC-Sable sample from the masked policy, MT CQL-Sable is
-// greedy on Q); sample / greedy force one. Sampling draws from mtmarl::Rng
-// (seeded per task and wave), so a seed gives identical returns.
+// Action choice (docs/models.md, 'Evaluation', ActionSelection): auto = the
+// algorithm's default (MT Oryx and MT BC-Sable sample from the masked policy,
+// MT CQL-Sable is greedy on Q); sample / greedy force one. Sampling draws from
+// mtmarl::Rng (seeded per task and wave), so a seed gives identical returns.
 //
 // Functions are stateless; the model must not be used concurrently.
 #ifndef MTMARL_WORKER_EVAL_EVALUATOR_H_

@@ -1,4 +1,4 @@
-# worker/model: the Sable / Oryx network (models spec §1).
+# worker/model: the Sable / Oryx network (docs/models.md, 'Network').
 mtmarl_cc_library(NAME mtmarl_model_config
   SRCS model_config.cc
   HDRS model_config.h

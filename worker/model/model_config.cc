@@ -40,7 +40,7 @@ absl::Status ValidateModelConfig(const ModelConfig& c) {
                             ") must be divisible by num_heads^2 (",
                             c.num_heads * c.num_heads,
                             "): GroupNorm splits each head of size D/H into H "
-                            "groups (spec §1.3)"));
+                            "groups (docs/models.md, 'Network')"));
   }
   if (!(c.decay_scaling >= 0.0 && c.decay_scaling <= 1.0)) {
     return bad("decay_scaling must be in [0, 1]");
@@ -141,7 +141,7 @@ int64_t ExpectedParameterCount(const ModelConfig& c) {
   const int64_t d = c.embed_dim, o = c.obs_width, a = c.num_actions;
   const int64_t l = c.num_blocks, h = c.num_heads;
   const int64_t aq = c.q_head == QHeadKind::kNone ? 0 : QHeadOutputs(c);
-  // Spec §1.9 closed form (both heads present).
+  // The closed form of docs/models.md, 'Network' (both heads present).
   int64_t total = (21 * l + 2) * d * d + d * (o + 2 * a + aq + 7) + 5 * l * d +
                   6 * l * d / h + o + a + aq;
   // The closed form already includes A_q; a missing Q head also drops its

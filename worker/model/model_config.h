@@ -1,9 +1,10 @@
 // File: worker/model/model_config.h
 //
-// ModelConfig: every shape and switch of the Sable / Oryx network (models
-// spec §1), plus its JSON form (stored in checkpoints so a checkpoint names
-// the architecture it was trained with) and the closed-form parameter count
-// of spec §1.9. Plain data, no LibTorch; safe to copy and share.
+// ModelConfig: every shape and switch of the Sable / Oryx network
+// (docs/models.md, 'Network'), plus its JSON form (stored in checkpoints so a
+// checkpoint names the architecture it was trained with) and the closed-form
+// parameter count (docs/models.md, 'Network'). Plain data, no LibTorch; safe to
+// copy and share.
 #ifndef MTMARL_WORKER_MODEL_MODEL_CONFIG_H_
 #define MTMARL_WORKER_MODEL_MODEL_CONFIG_H_
 
@@ -30,31 +31,32 @@ struct ModelConfig {
   // and action count A (padded). Set from the FamilyLayout; no default.
   int obs_width = 0;
   int num_actions = 0;
-  // Network size. Paper: 512 / 4 / 1 (spec §9); 64 is the small test model.
+  // Network size. Paper: 512 / 4 / 1 (docs/sweep-file.md, 'Keys'); 64 is the
+  // small test model.
   int embed_dim = 64;  // D; must be divisible by num_heads^2 (GroupNorm)
   int num_heads = 4;   // H
   int num_blocks = 1;  // L
-  // Retention decay scaling s, kappa_h = s (1 - exp(l_h)) (spec §1.4).
-  // Paper and Mava Sable: 0.8 (og-marl config: 0.5).
+  // Retention decay scaling s, kappa_h = s (1 - exp(l_h)) (docs/models.md,
+  // 'Network'). Paper and Mava Sable: 0.8 (og-marl config: 0.5).
   double decay_scaling = 0.8;
   bool policy_head = true;  // false only if an algorithm never reads it
   QHeadKind q_head = QHeadKind::kHlGauss;
-  // HL-Gauss (spec §5): bins K, support [value_min, value_max] (per env, from
-  // Task::value_min/value_max), sigma = sigma_ratio * bin width.
+  // HL-Gauss (docs/models.md, 'Losses'): bins K, support [value_min, value_max]
+  // (per env, from Task::value_min/value_max), sigma = sigma_ratio * bin width.
   int hl_gauss_bins = 51;
   double value_min = -1.0;
   double value_max = 1.0;
   double hl_gauss_sigma_ratio = 0.75;
   // The reference initialises every SwiGLU matrix to zero, which makes the FFN
-  // output and its gradients exactly zero forever (spec §1.3). true (default):
-  // keep the parameters (they count, spec §1.9) but skip computing the FFN —
-  // bit-identical to computing it. false: "fixed" variant, Xavier-normal init,
-  // FFN computed (deviates from the reference).
+  // output and its gradients exactly zero forever (docs/models.md, 'Network').
+  // true (default): keep the parameters (they count, docs/models.md, 'Network')
+  // but skip computing the FFN — bit-identical to computing it. false: "fixed"
+  // variant, Xavier-normal init, FFN computed (deviates from the reference).
   bool ffn_zero_init = true;
-  // Training retention chunk, in env steps (spec §1.4.1). 0 = automatic: the
-  // whole window as one chunk (the reference) when T*N <= 256 tokens, else
-  // the largest divisor c of T with c*N <= 256 (chunkwise form, same maths,
-  // O(T c N^2) memory instead of O(T^2 N^2)).
+  // Training retention chunk, in env steps (docs/models.md, 'Network'). 0 =
+  // automatic: the whole window as one chunk (the reference) when T*N <= 256
+  // tokens, else the largest divisor c of T with c*N <= 256 (chunkwise form,
+  // same maths, O(T c N^2) memory instead of O(T^2 N^2)).
   int chunk_steps = 0;
   // Ablation only (measures the decoder-token fix): true = the rule before
   // 2026-12-20, a real agent right after a padded slot gets an all-zero
@@ -72,7 +74,7 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& json);
 // Q-head output width A_q: A*K (HL-Gauss), A (scalar), 0 (none).
 int QHeadOutputs(const ModelConfig& config);
 
-// The closed form of spec §1.9 generalised to optional heads:
+// The closed form of docs/models.md, 'Network' generalised to optional heads:
 //   (21L+2) D^2 + D (O + 2A + A_q + 7) + 5 L D + 6 L D/H + O + A + A_q
 // for both heads; each missing head removes D^2 + 2D + D*out + out.
 int64_t ExpectedParameterCount(const ModelConfig& config);

@@ -17,7 +17,7 @@ torch::Tensor HeadDecays(int num_heads, double decay_scaling) {
 
 namespace {
 
-// Per-step decay matrix Gamma [B, H, T, T] (spec §1.4.1 item 1) and the
+// Per-step decay matrix Gamma [B, H, T, T] (docs/models.md, 'Network') and the
 // episode counter e = cumsum(resets) [B, T].
 struct StepDecay {
   torch::Tensor gamma;

@@ -1,7 +1,7 @@
 // File: worker/model/retention.h
 //
-// Retention with temporal memory and episode resets (models spec §1.4), in its
-// three numerically equivalent forms:
+// Retention with temporal memory and episode resets (docs/models.md,
+// 'Network'), in its three numerically equivalent forms:
 //   * ParallelRetention: one chunk, the whole window at once (C x C decay
 //     matrix built from per-step decays and reset flags) — the reference's
 //     training form;
@@ -10,8 +10,9 @@
 //   * the recurrent form, one env step (RecurrentStepAll, encoder: all N agents
 //     of a step together) or one token (RecurrentStepOne, decoder) at a time,
 //     with the per-step decay/reset applied by DecayStates.
-// And MultiScaleRetention, the module of spec §1.4 (per-head Q/K/V, GroupNorm
-// with H groups per head, swish gate on the key input, output projection).
+// And MultiScaleRetention, the module of docs/models.md, 'Network' (per-head
+// Q/K/V, GroupNorm with H groups per head, swish gate on the key input, output
+// projection).
 //
 // Token layout: j = t*N + i (time-major, then agent). Reset flags are per env
 // step in the shifted convention: resets[b][t] = 1 iff step t starts a new
@@ -79,9 +80,9 @@ class RMSNormImpl : public torch::nn::Module {
 };
 TORCH_MODULE(RMSNorm);
 
-// Multi-scale retention (spec §1.4). Parameters: W_q, W_k, W_v (per head,
-// stored fused as D x D), W_g, W_o (D x D), GroupNorm scale/bias (h_s).
-// The decay buffer is derived from the config (not a parameter).
+// Multi-scale retention (docs/models.md, 'Network'). Parameters: W_q, W_k, W_v
+// (per head, stored fused as D x D), W_g, W_o (D x D), GroupNorm scale/bias
+// (h_s). The decay buffer is derived from the config (not a parameter).
 class MultiScaleRetentionImpl : public torch::nn::Module {
  public:
   MultiScaleRetentionImpl(int64_t embed_dim, int64_t num_heads,
@@ -117,7 +118,8 @@ class MultiScaleRetentionImpl : public torch::nn::Module {
 
  private:
   // GroupNorm with H groups on each head's h_s features, affine of size h_s
-  // shared across heads (reference quirk, spec §1.3). r: [..., H, hs] ->
+  // shared across heads (reference quirk, docs/models.md, 'Network'). r: [...,
+  // H, hs] ->
   // [..., D].
   torch::Tensor GroupNormHeads(const torch::Tensor& r);
   torch::Tensor Finish(const torch::Tensor& gate_pre, const torch::Tensor& r);

@@ -1,5 +1,6 @@
-// Retention: the parallel, chunkwise and recurrent forms agree (spec §1.4.2
-// item 5), with episode resets inside the window and a carried-in state.
+// Retention: the parallel, chunkwise and recurrent forms agree (docs/models.md,
+// 'Network' item 5), with episode resets inside the window and a carried-in
+// state.
 #include "worker/model/retention.h"
 
 #include <gtest/gtest.h>
@@ -46,8 +47,9 @@ Inputs RandomInputs(int64_t b, int64_t h, int64_t t, int64_t n, int64_t hs,
   return in;
 }
 
-// The recurrent form (spec §1.4.2): per step decay/reset, then the encoder
-// adds all agents of the step at once; the decoder one token at a time.
+// The recurrent form (docs/models.md, 'Network'): per step decay/reset, then
+// the encoder adds all agents of the step at once; the decoder one token at a
+// time.
 RetentionOut Recurrent(const Inputs& in, int64_t n, bool causal) {
   const int64_t t_len = in.resets.size(1);
   torch::Tensor state = in.state.clone();
@@ -71,8 +73,8 @@ RetentionOut Recurrent(const Inputs& in, int64_t n, bool causal) {
   return {torch::cat(outs, 2), state};
 }
 
-// A direct double-precision evaluation of the definition of spec §1.4.1
-// (explicit decay matrix entries, loops over tokens).
+// A direct double-precision evaluation of the definition of docs/models.md,
+// 'Network' (explicit decay matrix entries, loops over tokens).
 torch::Tensor Definition(const Inputs& in, int64_t n, bool causal) {
   const int64_t b = in.q.size(0), h = in.q.size(1), c = in.q.size(2),
                 hs = in.q.size(3), t_len = c / n;

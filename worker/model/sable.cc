@@ -194,7 +194,7 @@ int64_t SableNetImpl::ChunkSteps(int64_t t_len, int64_t num_agents) const {
 
 torch::Tensor SableNetImpl::Ffn(SwiGLU& ffn, const torch::Tensor& x) {
   // Zero-initialised SwiGLU: output and gradients are exactly zero forever
-  // (spec §1.3), so skipping it is bit-identical.
+  // (docs/models.md, 'Network'), so skipping it is bit-identical.
   if (config_.ffn_zero_init) return x;
   return x + ffn(x);
 }

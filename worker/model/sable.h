@@ -1,10 +1,11 @@
 // File: worker/model/sable.h
 //
-// SableNet: the og-marl "OryxNetwork" (models spec §1) — a retention encoder
-// over all agents of a step with temporal memory, an autoregressive decoder
-// over agents (start token / previous agent's action, causal self-retention,
-// cross-retention onto the encoder output), a policy head and a Q head (scalar
-// or HL-Gauss categorical). Owns its parameters; not thread-safe.
+// SableNet: the og-marl "OryxNetwork" (docs/models.md, 'Network') — a retention
+// encoder over all agents of a step with temporal memory, an autoregressive
+// decoder over agents (start token / previous agent's action, causal
+// self-retention, cross-retention onto the encoder output), a policy head and a
+// Q head (scalar or HL-Gauss categorical). Owns its parameters; not
+// thread-safe.
 //
 // Two ways to run it:
 //   * Forward: teacher-forced over a window [B, T, N] (training; chunkwise
@@ -36,7 +37,8 @@
 namespace mtmarl::model {
 
 // float32 lowest: the value illegal actions' logits and Q values get (spec
-// §1.6); softmax gives them exactly 0 and 0 * lowest = -0 (no NaN).
+// docs/models.md, 'Network'); softmax gives them exactly 0 and 0 * lowest = -0
+// (no NaN).
 inline constexpr float kMaskedValue = -3.4028234663852886e38f;
 
 struct SableInputs {
@@ -67,7 +69,7 @@ struct SableOutput {
 };
 
 // Recurrent memory, one [E, H, h_s, h_s] tensor per block for each of the
-// three retentions (spec §1.7).
+// three retentions (docs/models.md, 'Network').
 struct SableState {
   std::vector<torch::Tensor> enc, dec_self, dec_cross;
 };
@@ -117,10 +119,10 @@ class SableNetImpl : public torch::nn::Module {
   const ModelConfig& config() const { return config_; }
   int64_t NumParameters() const;
 
-  // The reference initialisation (spec §1.10), drawn from mtmarl::Rng(seed):
-  // retention N(0, (1/D)^2), SwiGLU 0 (or Xavier if !ffn_zero_init), W_obs,
-  // W_act and head layer 1 orthogonal(sqrt 2), head outputs orthogonal(0.01),
-  // biases 0, norm scales 1.
+  // The reference initialisation (docs/models.md, 'Network'), drawn from
+  // mtmarl::Rng(seed): retention N(0, (1/D)^2), SwiGLU 0 (or Xavier if
+  // !ffn_zero_init), W_obs, W_act and head layer 1 orthogonal(sqrt 2), head
+  // outputs orthogonal(0.01), biases 0, norm scales 1.
   void Initialize(uint64_t seed);
 
   // Teacher-forced pass over a window. Heads not requested (or absent) are

@@ -2,8 +2,9 @@
 //
 // SableExecutor: fast recurrent execution (evaluation) of a SableNet on CPU.
 // The same maths as SableNetImpl's recurrent API (InitialState / BeginStep /
-// EncodeStep / CrossQueries / DecodeAgent + heads, models spec §1.7, §7),
-// restructured for throughput at every batch size E:
+// EncodeStep / CrossQueries / DecodeAgent + heads, docs/models.md, 'Network';
+// docs/models.md, 'Evaluation'), restructured for throughput at every batch
+// size E:
 //   * a snapshot of the weights taken at Create: fused Q|K|V|G and K|V|G
 //     matrices (the net's recurrent API concatenates them on every call), and
 //     for the first decoder block two token tables, dec_norm(gelu(W_act row))

@@ -1,5 +1,6 @@
-// SableNet: parameter counts (spec §1.9), padding invisibility (§1.8),
-// teacher-forced window == recurrent execution, init and masking.
+// SableNet: parameter counts (docs/models.md, 'Network'), padding invisibility
+// (docs/models.md, 'Network'), teacher-forced window == recurrent execution,
+// init and masking.
 #include "worker/model/sable.h"
 
 #include <gtest/gtest.h>
@@ -59,7 +60,8 @@ TEST(SableParamsTest, FormulaMatchesModuleForOtherShapes) {
   }
   ModelConfig scalar = RwareConfig(64);
   scalar.q_head = QHeadKind::kScalar;
-  EXPECT_EQ(ExpectedParameterCount(scalar), 100332);  // spec §1.9 table
+  EXPECT_EQ(ExpectedParameterCount(scalar),
+            100332);  // docs/models.md, 'Network'
 }
 
 TEST(SableParamsTest, RejectsBadConfigs) {
@@ -149,7 +151,7 @@ TEST(SableNetTest, IllegalActionsAreMasked) {
 }
 
 // Padded agents (zero obs, zero token, appended after the real ones) change
-// nothing for the real agents (spec §1.8).
+// nothing for the real agents (docs/models.md, 'Network').
 TEST(SableNetTest, PaddedAgentsAreInvisible) {
   for (int chunk : {0, 1}) {
     ModelConfig c = SmallConfig();

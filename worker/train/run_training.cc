@@ -193,7 +193,8 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
           "sampler layout differs from the env family layout");
     }
     source = std::make_unique<SamplerSource>(std::move(sampler));
-    opts.permute_in_trainer = false;  // the sampler permutes (spec §6.2)
+    opts.permute_in_trainer =
+        false;  // the sampler permutes (docs/models.md, 'Losses')
   }
 
   ASSIGN_OR_RETURN(auto trainer, Trainer::Create(opts, source.get()));

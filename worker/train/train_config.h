@@ -1,10 +1,10 @@
 // File: worker/train/train_config.h
 //
 // TrainConfig (optimiser, schedule, evaluation cadence, checkpoints; paper
-// defaults, models spec §9) and TrainJobConfig, the whole description of one
-// training job as `mttrain --config FILE` reads it (YAML or JSON) and the
-// worker builds it: env family, training tasks, dataset dirs, algorithm,
-// model, train params, output dir. Plain data, no LibTorch.
+// defaults, docs/sweep-file.md, 'Keys') and TrainJobConfig, the whole
+// description of one training job as `mttrain --config FILE` reads it (YAML or
+// JSON) and the worker builds it: env family, training tasks, dataset dirs,
+// algorithm, model, train params, output dir. Plain data, no LibTorch.
 #ifndef MTMARL_WORKER_TRAIN_TRAIN_CONFIG_H_
 #define MTMARL_WORKER_TRAIN_TRAIN_CONFIG_H_
 

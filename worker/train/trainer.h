@@ -1,11 +1,12 @@
 // File: worker/train/trainer.h
 //
 // Trainer: the offline training loop for one Sable model and one algorithm
-// (models spec §2-4, §9): batch -> agent permutation -> loss -> global
-// grad-norm clip -> Adam -> Polyak target update, with periodic evaluation
-// (best-checkpoint selection), atomic checkpoints and bit-identical resume on
-// CPU. Owns the online and target networks and the optimiser state; borrows
-// the BatchSource. Not thread-safe (one training loop per Trainer).
+// (docs/models.md, 'Losses'; docs/sweep-file.md, 'Keys'): batch -> agent
+// permutation -> loss -> global grad-norm clip -> Adam -> Polyak target update,
+// with periodic evaluation (best-checkpoint selection), atomic checkpoints and
+// bit-identical resume on CPU. Owns the online and target networks and the
+// optimiser state; borrows the BatchSource. Not thread-safe (one training loop
+// per Trainer).
 //
 // Checkpoint contents (one file, torch pickle of a dict, written to a temp
 // file and renamed): format tag, JSON meta (model / algorithm / train configs,
@@ -77,7 +78,7 @@ struct TrainerOptions {
   std::string out_dir;  // checkpoint.pt (latest) and best.pt
   nlohmann::json meta;  // stored verbatim in checkpoints (layout, tasks)
   // Apply algorithm.permutation in the trainer. false when the BatchSource
-  // already permutes (the dataset sampler does, spec §6.2).
+  // already permutes (the dataset sampler does, docs/models.md, 'Losses').
   bool permute_in_trainer = true;
 };
 
