@@ -1,13 +1,23 @@
 # mtmarl: offline multi-task multi-agent RL experiment service.
 #
-# Components (one library each, see docs/architecture.md):
-#   mtmarl_common  envs/common/   status macros, logging, seeded RNG (no deps beyond Abseil)
-#   mtmarl_envs    envs/          LBF, RWARE, Connector, SMAX, task registry, experts
-#   mtmarl_proto   proto/         gRPC + Protobuf API (mtmarl.v1)
-#   mtmarl_data    worker/data/   offline datasets: collection, Zarr store, sampler
-#   mtmarl_train   worker/        LibTorch training core (model, losses, trainer, evaluator)
-#   mtmarl_server  server/        the coordinator (gRPC + SQLite)
-#   mtmarl_client  client/        mtctl
+# Components (the main libraries; docs/architecture.md has the folders):
+#   mtmarl_common          envs/common/    status macros, logging, seeded RNG, file I/O (Abseil)
+#   mtmarl_envs_core       envs/core/      Env/Task API, FamilyLayout, VecEnv, policies
+#   mtmarl_envs_{lbf,rware,connector,smax} envs/<family>/  the four environment families
+#   mtmarl_envs            envs/registry/  task registry over the four families
+#   mtmarl_coverage        envs/coverage/  proxy coverage over task descriptors
+#   mtmarl_proto           proto/          gRPC + Protobuf API (mtmarl.v1)
+#   mtmarl_data            worker/data/    offline datasets: collection, Zarr store, sampler
+#   mtmarl_model, mtmarl_algos, mtmarl_trainer, mtmarl_eval, mtmarl_train
+#                          worker/         LibTorch training core (network, losses, trainer,
+#                                          evaluator, training runs)
+#   mtmarl_worker_process  worker/process/ mtworker's lease loop and cache
+#   mtmarl_sweep           server/sweep/   sweep-file parser and expander
+#   mtmarl_store, mtmarl_blobs, mtmarl_coord_service
+#                          server/         the coordinator mtcoord (SQLite index, blobs, gRPC)
+#   mtmarl_coord_client    server/client/  C++ client of mtcoord (tests and benches)
+#   mtmarl_ctl_core, mtmarl_ctl_rpc, mtmarl_report
+#                          client/         mtctl and its reports
 # Only targets created with TORCH link LibTorch; they share one precompiled header.
 cmake_minimum_required(VERSION 3.25)
 project(mtmarl LANGUAGES CXX C)

@@ -1,4 +1,4 @@
-# mtmarl_coord_client: the C++ client of mtcoord (mtctl, mtworker).
+# mtmarl_coord_client: the C++ client of mtcoord (tests and coord_bench).
 mtmarl_cc_library(NAME mtmarl_coord_client
   SRCS coord_client.cc
   HDRS coord_client.h

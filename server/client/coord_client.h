@@ -1,6 +1,8 @@
 // File: server/client/coord_client.h
 //
-// CoordClient: the C++ client of mtcoord used by mtctl and mtworker. Owns one
+// CoordClient: a C++ client of mtcoord, used by the coordinator's tests
+// (server/cli, server/service, tests/reliability) and coord_bench; mtctl and
+// mtworker talk to mtcoord through client/ctl/rpc.h instead. Owns one
 // gRPC channel (insecure on loopback, or TLS with optional client cert) and
 // the three stubs; attaches the bearer token and a deadline to every call;
 // turns gRPC failures into readable absl::Status values ("coordinator at ADDR

@@ -1,4 +1,4 @@
-# mtmarl_sweep: sweep-file parser/expander (used by mtcoord, mtctl, mtworker).
+# mtmarl_sweep: sweep-file parser/expander (used by mtcoord and mtctl).
 find_package(yaml-cpp REQUIRED)
 find_package(OpenSSL REQUIRED)
 

@@ -1,7 +1,7 @@
 // File: server/sweep/sweep.h
 //
 // The sweep-file parser and expander (library mtmarl_sweep), shared by
-// mtcoord (Submit), `mtctl submit --dry-run` and workers. A sweep file
+// mtcoord (Submit) and `mtctl submit --dry-run`. A sweep file
 // (YAML, docs/sweep-file.md) is validated as a whole — every problem is listed
 // as `file:line:col: message` — and expanded into cells (one training
 // configuration each) and jobs: collect jobs (one per task x dataset variant,
