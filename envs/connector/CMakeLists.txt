@@ -1,5 +1,5 @@
-# envs/connector/: Jumanji Connector (docs/envs-connector.md, 'Behaviour'), its expert (docs/envs-connector.md, 'Expert') and the
-# 21 paper tasks. See docs/envs-connector.md.
+# envs/connector/: Jumanji Connector, its scripted expert and the 21 paper
+# tasks. See docs/envs-connector.md ('Behaviour', 'Expert').
 set(_connector_deps mtmarl_envs_core mtmarl_common absl::status absl::statusor absl::strings
     absl::span nlohmann_json::nlohmann_json)
 

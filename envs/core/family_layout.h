@@ -41,8 +41,8 @@ class FamilyLayout {
   void PadObservation(int task_index, int agent, absl::Span<const float> native,
                       absl::Span<float> out) const;
   // Pads all agents: native [N, obs_dim] -> padded [max_agents, obs_width];
-  // rows >= N are all zero (an absent agent, docs/envs.md, 'LBF
-  // (`envs/lbf/`)').
+  // rows >= N are all zero (an absent agent, docs/envs.md,
+  // 'Padding: `FamilyLayout` and `VecEnv`').
   void PadObservations(int task_index, absl::Span<const float> native,
                        absl::Span<float> out) const;
   // Pads masks: native [N, A] -> [max_agents, max_actions]; padded actions

@@ -1,5 +1,5 @@
-# mtmarl_envs_rware: Jumanji RobotWarehouse (docs/envs-rware.md, 'Rules'), its 20 paper
-# tasks (docs/envs-rware.md, 'Rules') and the scripted expert (docs/envs-rware.md, 'Expert').
+# mtmarl_envs_rware: Jumanji RobotWarehouse, its 20 paper tasks and the
+# scripted expert (docs/envs-rware.md, 'Rules' and 'Expert').
 set(_rware_deps mtmarl_common absl::status absl::statusor absl::strings absl::span
     nlohmann_json::nlohmann_json)
 if(TARGET mtmarl_envs_core)

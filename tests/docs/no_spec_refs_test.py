@@ -8,10 +8,14 @@ spec section ("spec §1.4", "envs spec §8 e", "spec envs.md §3",
 "spec `models.md` §10", "the spec's §5.3"), or a family spec by name
 ("models spec", "orchestration spec").
 
+It also checks the pointers that replaced them: every "docs/<page>.md, '<section>'"
+written on one line must name a page of docs/ and the start of one of its headings.
+
 Usage: no_spec_refs_test.py [SOURCE_DIR]   (default: $MTMARL_SOURCE_DIR, else
 the tree this file is in). Files: `git ls-files` in a git checkout, else every
 file under SOURCE_DIR except build*/ and hidden folders. Exit 0 when no file
-cites the specs, else 1 with one line per citation: file:line: text.
+cites the specs and every pointer resolves, else 1 with one line per
+problem: file:line: text.
 """
 import os
 import re
@@ -26,7 +30,20 @@ CITATION = re.compile(
     r"|\b(?:envs|models|orchestration) spec\b"
     r"|\bspec `?(?:envs|models|orchestration)\.md",
     re.IGNORECASE)
+POINTER = re.compile(r"docs/([\w.-]+\.md),? '([^'\n]+)'")
 SELF = os.path.join("tests", "docs", "no_spec_refs_test.py")
+
+
+def headings(root, page, cache={}):
+    """The heading texts of docs/<page>, or None when there is no such page."""
+    if page not in cache:
+        try:
+            with open(os.path.join(root, "docs", page), encoding="utf-8") as f:
+                cache[page] = [re.sub(r"^#+\s*", "", line).strip()
+                               for line in f.read().splitlines() if line.startswith("#")]
+        except OSError:
+            cache[page] = None
+    return cache[page]
 
 
 def tracked_files(root):
@@ -65,16 +82,24 @@ def main():
         for number, line in enumerate(lines, 1):
             if CITATION.search(line):
                 problems.append(f"{rel}:{number}: {line.strip()}")
+            for m in POINTER.finditer(line):
+                page, section = m.group(1), m.group(2)
+                heads = headings(root, page)
+                if heads is None:
+                    problems.append(f"{rel}:{number}: no page docs/{page}: {line.strip()}")
+                elif not any(h.startswith(section) for h in heads):
+                    problems.append(f"{rel}:{number}: docs/{page} has no heading "
+                                    f"'{section}': {line.strip()}")
     if checked == 0:
         print(f"no source files found under {root}")
         return 1
     for p in problems:
         print(p)
     if problems:
-        print(f"{len(problems)} citation(s) of the developers' specs, which do not ship: "
-              "put the fact in docs/ and point there")
+        print(f"{len(problems)} problem(s): cite docs/ (the developers' specs do not ship), "
+              "and name an existing docs/ page and heading")
         return 1
-    print(f"ok: {checked} files, no spec citations")
+    print(f"ok: {checked} files, no spec citations, every docs/ pointer resolves")
     return 0
 
 

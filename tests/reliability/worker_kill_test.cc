@@ -366,11 +366,11 @@ TEST_F(WorkerKillTest, CollectJobsSucceedExactlyOnceUnderRandomKills) {
   EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
 }
 
-// Stalled worker (docs/coordinator.md, 'Worker protocol' "network partition"):
-// a worker holding a job is SIGSTOPped for longer than the lease TTL; the lease
-// is LOST and the job re-leased to another worker; after SIGCONT the stalled
-// worker's late calls are stale (FAILED_PRECONDITION): it abandons the job,
-// reports nothing, and keeps serving. The job ends with exactly one success.
+// Stalled worker (a network partition; docs/reliability.md): a worker holding a
+// job is SIGSTOPped for longer than the lease TTL; the lease is LOST and the
+// job re-leased to another worker; after SIGCONT the stalled worker's late
+// calls are stale (FAILED_PRECONDITION): it abandons the job, reports nothing,
+// and keeps serving. The job ends with exactly one success.
 TEST_F(WorkerKillTest, StalledWorkerLosesItsLeaseAndDoesNotWriteTwice) {
   const std::string sweep = Submit(Sweep("r1-stall", 2, 300));
   ASSERT_FALSE(sweep.empty());

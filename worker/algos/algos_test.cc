@@ -366,7 +366,7 @@ class AllAlgorithmsTest : public ::testing::TestWithParam<AlgorithmKind> {
 };
 
 // Zero-padded agents after the real ones do not change the loss
-// (docs/models.md, 'Network', docs/models.md, 'Losses'): the masked means and
+// (docs/models.md, 'Network' and 'Losses'): the masked means and
 // ICQ batch softmaxes ignore them exactly.
 TEST_P(AllAlgorithmsTest, PaddingIsNeutral) {
   const ModelConfig mc = Model();
