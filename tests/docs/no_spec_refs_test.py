@@ -9,7 +9,8 @@ spec section ("spec §1.4", "envs spec §8 e", "spec envs.md §3",
 ("models spec", "orchestration spec").
 
 It also checks the pointers that replaced them: every "docs/<page>.md, '<section>'"
-written on one line must name a page of docs/ and the start of one of its headings.
+written on one line must name a page of docs/ and the start of one of its headings, and
+every Markdown link "<page>.md#<anchor>" inside docs/ must name a heading's GitHub anchor.
 
 Usage: no_spec_refs_test.py [SOURCE_DIR]   (default: $MTMARL_SOURCE_DIR, else
 the tree this file is in). Files: `git ls-files` in a git checkout, else every
@@ -31,7 +32,13 @@ CITATION = re.compile(
     r"|\bspec `?(?:envs|models|orchestration)\.md",
     re.IGNORECASE)
 POINTER = re.compile(r"docs/([\w.-]+\.md),? '([^'\n]+)'")
+LINK = re.compile(r"\]\(([\w.-]+\.md)#([\w-]+)\)")
 SELF = os.path.join("tests", "docs", "no_spec_refs_test.py")
+
+
+def anchor(heading):
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to '-'."""
+    return re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
 
 
 def headings(root, page, cache={}):
@@ -82,6 +89,11 @@ def main():
         for number, line in enumerate(lines, 1):
             if CITATION.search(line):
                 problems.append(f"{rel}:{number}: {line.strip()}")
+            for m in LINK.finditer(line) if rel.startswith("docs/") else ():
+                heads = headings(root, m.group(1))
+                if heads is None or m.group(2) not in [anchor(h) for h in heads]:
+                    problems.append(f"{rel}:{number}: no heading with anchor "
+                                    f"'{m.group(1)}#{m.group(2)}': {line.strip()}")
             for m in POINTER.finditer(line):
                 page, section = m.group(1), m.group(2)
                 heads = headings(root, page)
