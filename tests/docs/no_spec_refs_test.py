@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
 """No source or doc file cites the developers' specs, which do not ship with
 the repository: facts the code relies on live in docs/, and comments point
-there (docs/architecture.md and the developers' guide).
+there.
 
 A citation is a path into the specs folder ("specs/...", "shared/specs"), a
 spec section ("spec §1.4", "envs spec §8 e", "spec envs.md §3",
 "spec `models.md` §10", "the spec's §5.3"), or a family spec by name
-("models spec", "orchestration spec").
+("models spec", "orchestration spec"), also when a comment wraps it over two lines.
 
 It also checks the pointers that replaced them: every "docs/<page>.md, '<section>'"
 written on one line must name a page of docs/ and the start of one of its headings, and
@@ -33,6 +33,7 @@ CITATION = re.compile(
     re.IGNORECASE)
 POINTER = re.compile(r"docs/([\w.-]+\.md),? '([^'\n]+)'")
 LINK = re.compile(r"\]\(([\w.-]+\.md)#([\w-]+)\)")
+CONTINUATION = re.compile(r"^\s*(?://+|#+|\*)?\s*")
 SELF = os.path.join("tests", "docs", "no_spec_refs_test.py")
 
 
@@ -89,6 +90,13 @@ def main():
         for number, line in enumerate(lines, 1):
             if CITATION.search(line):
                 problems.append(f"{rel}:{number}: {line.strip()}")
+            elif number < len(lines):
+                # A citation wrapped over two comment lines ("(spec" / "// §1.6)").
+                following = CONTINUATION.sub("", lines[number])
+                if (not CITATION.search(following) and
+                        CITATION.search(line.rstrip() + " " + following)):
+                    problems.append(f"{rel}:{number}-{number + 1}: {line.strip()} "
+                                    f"{following.strip()}")
             for m in LINK.finditer(line) if rel.startswith("docs/") else ():
                 heads = headings(root, m.group(1))
                 if heads is None or m.group(2) not in [anchor(h) for h in heads]:

@@ -36,9 +36,9 @@
 
 namespace mtmarl::model {
 
-// float32 lowest: the value illegal actions' logits and Q values get (spec
-// docs/models.md, 'Network'); softmax gives them exactly 0 and 0 * lowest = -0
-// (no NaN).
+// float32 lowest: the value illegal actions' logits and Q values get
+// (docs/models.md, 'Network'); softmax gives them exactly 0 and 0 * lowest =
+// -0 (no NaN).
 inline constexpr float kMaskedValue = -3.4028234663852886e38f;
 
 struct SableInputs {
