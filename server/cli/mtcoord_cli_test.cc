@@ -73,7 +73,7 @@ TEST(MtcoordCliTest, ServesDrainsBacksUpAndSurvivesKill9) {
   ASSERT_OK_AND_ASSIGN(auto client, mtmarl::coord::CoordClient::Create(cc));
   ASSERT_OK_AND_ASSIGN(auto info, client->GetServerInfo());
   EXPECT_EQ(info.api_version(), "mtmarl.v1");
-  EXPECT_EQ(info.schema_version(), 2);
+  EXPECT_EQ(info.schema_version(), 3);
   // A worker registers and the index is written.
   mtmarl::v1::SynchronizeRequest sync;
   sync.mutable_worker()->set_worker_id("w1");
