@@ -38,16 +38,22 @@ int64_t NowMs() {
       .count();
 }
 
-std::string Sweep(int collect_jobs, const std::string& name = "r2") {
+// Collect jobs of `base`, `base` + 2, ... rollouts of 400 episodes: a second
+// or two each, long enough to be seen holding a lease and to live through a
+// restart (2-episode rollouts finished in milliseconds and the aimed kills
+// missed). A different `base` gives different jobs (they are content-
+// addressed: the same rollouts would be the jobs already done).
+std::string Sweep(int collect_jobs, const std::string& name = "r2",
+                  int base = 10) {
   std::string rollouts;
   for (int i = 0; i < collect_jobs; ++i)
-    rollouts += (i ? ", " : "") + std::to_string(10 + 2 * i);
+    rollouts += (i ? ", " : "") + std::to_string(base + 2 * i);
   return "name: " + name +
          "\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
          "train_tasks: [8x8-2p-2f]\ntest_tasks: [12x12-4p-5f]\n"
          "dataset: {rollouts: [" +
          rollouts +
-         "], quality: all}\ncollect: {episodes_per_rollout: 2}\n"
+         "], quality: all}\ncollect: {episodes_per_rollout: 400}\n"
          "model: {embed_dim: 16, heads: 1, blocks: 1}\n"
          "train: {updates: 20, batch_size: 8, seq_len: 10, eval_every: 10, "
          "eval_episodes: 2, checkpoint_every: 10}\n"
@@ -120,7 +126,8 @@ TEST(CoordKillTest, SweepSurvivesCoordinatorKillsAndWorkersReattach) {
         if (id.rfind("c-", 0) == 0 && st != "SUCCEEDED") pending = true;
       if (!pending) {
         const std::string more = root + "/more-" + std::to_string(k) + ".yaml";
-        std::ofstream(more) << Sweep(2, "r2-more-" + std::to_string(k));
+        std::ofstream(more)
+            << Sweep(2, "r2-more-" + std::to_string(k), 100 + 10 * k);
         ASSERT_TRUE(CtlAt(addr, {"submit", more}).is_object());
         ++top_ups;
       }
