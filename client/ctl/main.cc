@@ -1034,8 +1034,8 @@ absl::Status CmdReport(Cli& cli, const std::string& sweep_id,
   if (!files.ok()) return files.status();
   for (const auto& f : files->files) std::cout << out_dir << "/" << f << "\n";
   std::cerr << "report: " << files->files.size() << " files from "
-            << rows->size() << " result rows; open " << out_dir
-            << "/index.html\n";
+            << rows->size() << " result rows (" << report::ProvenanceLine(*rows)
+            << "); open " << out_dir << "/index.html\n";
   return absl::OkStatus();
 }
 

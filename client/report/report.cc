@@ -397,6 +397,32 @@ AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {
   return table;
 }
 
+std::string ProvenanceLine(const std::vector<ctl::EvalRow>& rows) {
+  // Short commit (+ "-dirty") -> (rows, "build type, compiler").
+  std::map<std::string, std::pair<int, std::string>> by_commit;
+  for (const auto& r : rows) {
+    const std::string full = r.provenance.value("commit", "");
+    const std::string commit =
+        full.empty() || full == "unknown"
+            ? "unknown"
+            : full.substr(0, 12) +
+                  (r.provenance.value("dirty", false) ? "-dirty" : "");
+    auto& [n, build] = by_commit[commit];
+    ++n;
+    if (build.empty() && r.provenance.contains("build_type")) {
+      build = absl::StrCat(r.provenance.value("build_type", ""), ", ",
+                           r.provenance.value("compiler", ""));
+    }
+  }
+  std::vector<std::string> parts;
+  for (const auto& [commit, info] : by_commit) {
+    parts.push_back(absl::StrCat("commit ", commit, " (", info.first, " rows)",
+                                 info.second.empty() ? "" : ", ", info.second));
+  }
+  return absl::StrCat("code: ", absl::StrJoin(parts, "; "),
+                      by_commit.size() > 1 ? "; MIXED COMMITS" : "");
+}
+
 absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
                                         const ReportConfig& config) {
   if (rows.empty())
@@ -591,8 +617,10 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
 
   // 5. Tables, summary, index.
   const AggregateTable table = MakeAggregateTable(rows);
-  RETURN_IF_ERROR(
-      WriteFileAtomic(config.out_dir + "/table.md", table.markdown));
+  const std::string provenance = ProvenanceLine(rows);
+  summary["provenance"] = provenance;
+  RETURN_IF_ERROR(WriteFileAtomic(config.out_dir + "/table.md",
+                                  table.markdown + "\n" + provenance + "\n"));
   RETURN_IF_ERROR(WriteFileAtomic(config.out_dir + "/table.tex", table.latex));
   files.files.push_back("table.md");
   files.files.push_back("table.tex");
@@ -634,7 +662,8 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
   }
   html << "</table><p>mean ± stderr over seeds (as the paper's aggregate "
           "table); "
-       << table.note << "; figures show mean ± std</p>";
+       << table.note << "; figures show mean ± std</p><p class='provenance'>"
+       << provenance << "</p>";
   if (!ratio_stats.empty()) {
     html << "<h2>ST→MT ratio (test tasks)</h2><ul>";
     for (const StMtRatio& r : ratio_stats) {
@@ -648,11 +677,11 @@ absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,
            << (r.n_min == r.n_max ? "" : "-" + std::to_string(r.n_max))
            << " seeds, " << r.episodes << " episodes per task)</li>";
     }
-    html << "</ul>";
+    html << "</ul><p class='provenance'>" << provenance << "</p>";
   }
   for (const auto& [name, caption] : figures) {
     html << "<h2>" << caption << "</h2><img src='" << name
-         << ".svg' width='100%'>";
+         << ".svg' width='100%'><p class='provenance'>" << provenance << "</p>";
   }
   html << "</body></html>\n";
   RETURN_IF_ERROR(WriteFileAtomic(config.out_dir + "/index.html", html.str()));

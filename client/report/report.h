@@ -97,6 +97,13 @@ struct ReportFiles {
   std::vector<std::string> files;  // paths written, relative to out_dir
 };
 
+// Which code produced `rows`: "code: commit 0123456789ab (40 rows), Release,
+// GNU 12.2.0", one entry per commit (by their eval attempts' provenance,
+// "unknown" where none was recorded), ending "; MIXED COMMITS" when there is
+// more than one. The report prints it under every table and figure and in
+// summary.json ("provenance").
+std::string ProvenanceLine(const std::vector<ctl::EvalRow>& rows);
+
 // Writes the report. INVALID_ARGUMENT for no rows; INTERNAL when gnuplot fails
 // (its stderr is in the message).
 absl::StatusOr<ReportFiles> WriteReport(const std::vector<ctl::EvalRow>& rows,

@@ -234,6 +234,45 @@ TEST(ReportTest, EveryCaptionStatesSeedsAndEpisodes) {
   ASSERT_OK(RemoveAll(dir));
 }
 
+// Every table and figure is followed by the code that produced its rows,
+// and rows from two commits are called out.
+TEST(ReportTest, ProvenanceIsPrintedUnderEveryTableAndFigure) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("mtmarl_report_test"));
+  ReportConfig config;
+  config.out_dir = dir + "/out";
+  auto rows = SyntheticRows();
+  for (auto& r : rows) {
+    r.provenance = {{"commit", "0123456789abcdef0123"},
+                    {"build_type", "Release"},
+                    {"compiler", "GNU 12.2.0"}};
+  }
+  EXPECT_EQ(ProvenanceLine(rows), "code: commit 0123456789ab (" +
+                                      std::to_string(rows.size()) +
+                                      " rows), Release, GNU 12.2.0");
+  ASSERT_OK(WriteReport(rows, config).status());
+  ASSERT_OK_AND_ASSIGN(std::string html,
+                       ReadFile(config.out_dir + "/index.html"));
+  // Each figure, the aggregate table and the ratio list: one line each.
+  const std::regex figure("\\.svg' width='100%'><p class='provenance'>code: ");
+  const auto figures =
+      std::distance(std::sregex_iterator(html.begin(), html.end(), figure),
+                    std::sregex_iterator());
+  const std::regex img("<img ");
+  const auto images =
+      std::distance(std::sregex_iterator(html.begin(), html.end(), img),
+                    std::sregex_iterator());
+  EXPECT_GT(images, 0);
+  EXPECT_EQ(figures, images);
+  EXPECT_THAT(html, HasSubstr("</table><p>"));
+  ASSERT_OK_AND_ASSIGN(std::string md, ReadFile(config.out_dir + "/table.md"));
+  EXPECT_THAT(md, HasSubstr("code: commit 0123456789ab"));
+  rows[0].provenance["commit"] = "fedcba9876543210fedc";
+  EXPECT_THAT(ProvenanceLine(rows), HasSubstr("; MIXED COMMITS"));
+  rows[1].provenance = nlohmann::json::object();
+  EXPECT_THAT(ProvenanceLine(rows), HasSubstr("commit unknown (1 rows)"));
+  ASSERT_OK(RemoveAll(dir));
+}
+
 TEST(ReportTest, RejectsEmptyInput) {
   ReportConfig config;
   config.out_dir = "/tmp/unused";

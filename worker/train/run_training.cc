@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "envs/common/logging.h"
+#include "envs/common/provenance.h"
 #include "envs/common/status_macros.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
@@ -142,7 +143,9 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                {eval::kMetaWithAgentId, config.with_agent_id},
                {eval::kMetaTrainTasks, train_names},
                {eval::kMetaReferenceReturns, config.reference_returns},
-               {"dataset_dirs", config.dataset_dirs}};
+               {"dataset_dirs", config.dataset_dirs},
+               // Which code trained it (docs/architecture.md "Provenance").
+               {"provenance", BuildProvenance().ToJson()}};
 
   std::unique_ptr<BatchSource> source;
   data::ObsStandardisation standardise;

@@ -8,6 +8,7 @@
 #include <filesystem>
 
 #include "envs/common/file_util.h"
+#include "envs/common/provenance.h"
 #include "envs/common/rng.h"
 #include "envs/common/status_matchers.h"
 #include "worker/eval/evaluator.h"
@@ -78,6 +79,12 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
   ASSERT_OK_AND_ASSIGN(TrainResult r,
                        RunTraining(cfg, on_metrics, StopToken(), run));
   EXPECT_EQ(r.steps, 4);
+  // The checkpoint file names the code that trained it.
+  ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
+                       ReadCheckpointInfo(r.best_checkpoint));
+  EXPECT_EQ(info.meta["provenance"].value("commit", ""),
+            BuildProvenance().commit);
+  EXPECT_FALSE(info.meta["provenance"].value("compiler", "").empty());
   EXPECT_GE(r.best_step, 2);
   EXPECT_NE(
       std::find(keys.begin(), keys.end(), "eval/lbf/8x8-2p-2f/mean_return"),
