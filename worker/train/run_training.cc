@@ -144,8 +144,11 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                {eval::kMetaTrainTasks, train_names},
                {eval::kMetaReferenceReturns, config.reference_returns},
                {"dataset_dirs", config.dataset_dirs},
-               // Which code trained it (docs/architecture.md "Provenance").
+               // Which code trained it, where (docs/architecture.md
+               // "Provenance").
                {"provenance", BuildProvenance().ToJson()}};
+  ASSIGN_OR_RETURN(opts.meta["provenance"]["device"],
+                   ResolveDevice(config.train.device));
 
   std::unique_ptr<BatchSource> source;
   data::ObsStandardisation standardise;

@@ -85,6 +85,8 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
   EXPECT_EQ(info.meta["provenance"].value("commit", ""),
             BuildProvenance().commit);
   EXPECT_FALSE(info.meta["provenance"].value("compiler", "").empty());
+  EXPECT_EQ(info.meta["provenance"].value("device", ""), "cpu");
+  EXPECT_GT(info.meta["provenance"].value("threads", 0), 0);
   EXPECT_GE(r.best_step, 2);
   EXPECT_NE(
       std::find(keys.begin(), keys.end(), "eval/lbf/8x8-2p-2f/mean_return"),
