@@ -1830,63 +1830,56 @@ absl::StatusOr<v1::ReportResultResponse> Store::ReportResult(
   return out;
 }
 
-absl::StatusOr<int> Store::ReleaseWorkerLeases(const std::string& worker_id,
-                                               const std::string& message) {
+absl::StatusOr<std::vector<std::string>> Store::LoseLeases(
+    const std::string& select_ids, const std::function<void(Stmt&)>& bind,
+    const std::string& message) {
   std::lock_guard<std::mutex> lock(mu_);
   Db* db = writer_.get();
   Txn txn(db);
   RETURN_IF_ERROR(txn.status());
-  std::vector<std::string> held;
+  std::vector<std::string> ids;
   {
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare("SELECT id FROM jobs WHERE worker_id=?1 AND state IN "
-                    "('LEASED','RUNNING','CANCELLING')"));
-    s.Bind(1, worker_id);
+    ASSIGN_OR_RETURN(Stmt s, db->Prepare(select_ids));
+    bind(s);
     while (true) {
       ASSIGN_OR_RETURN(bool r, s.Step());
       if (!r) break;
-      held.push_back(s.Text(0));
+      ids.push_back(s.Text(0));
     }
   }
-  for (const auto& id : held) {
+  for (const auto& id : ids) {
     RETURN_IF_ERROR(
         RequeueOrFailLocked(id, "LOST", false, true, false, message));
-    MT_LOG(WARNING) << "job " << id << ": " << message;
   }
   RETURN_IF_ERROR(txn.Commit());
-  if (!held.empty()) Notify();
-  return static_cast<int>(held.size());
+  if (!ids.empty()) Notify();
+  return ids;
+}
+
+absl::StatusOr<int> Store::ReleaseWorkerLeases(const std::string& worker_id,
+                                               const std::string& message) {
+  ASSIGN_OR_RETURN(std::vector<std::string> released,
+                   LoseLeases(
+                       "SELECT id FROM jobs WHERE worker_id=?1 AND state IN "
+                       "('LEASED','RUNNING','CANCELLING')",
+                       [&](Stmt& s) { s.Bind(1, worker_id); }, message));
+  for (const auto& id : released)
+    MT_LOG(WARNING) << "job " << id << ": " << message;
+  return static_cast<int>(released.size());
 }
 
 absl::StatusOr<int> Store::ReapExpired() {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
   const int64_t now = Now();
-  std::vector<std::string> expired;
-  {
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare("SELECT id FROM jobs WHERE state IN ('LEASED','RUNNING',"
-                    "'CANCELLING') AND lease_expires_at_ms < ?1"));
-    s.Bind(1, now);
-    while (true) {
-      ASSIGN_OR_RETURN(bool r, s.Step());
-      if (!r) break;
-      expired.push_back(s.Text(0));
-    }
-  }
+  ASSIGN_OR_RETURN(std::vector<std::string> expired,
+                   LoseLeases(
+                       "SELECT id FROM jobs WHERE state IN ('LEASED','RUNNING',"
+                       "'CANCELLING') AND lease_expires_at_ms < ?1",
+                       [&](Stmt& s) { s.Bind(1, now); },
+                       "lease expired: no heartbeat within the lease TTL"));
   for (const auto& id : expired) {
-    RETURN_IF_ERROR(RequeueOrFailLocked(
-        id, "LOST", false, true, false,
-        "lease expired: no heartbeat within the lease TTL"));
     MT_LOG(WARNING) << "lease of job " << id
                     << " expired (worker silent); attempt marked LOST";
   }
-  RETURN_IF_ERROR(txn.Commit());
-  if (!expired.empty()) Notify();
   return static_cast<int>(expired.size());
 }
 

@@ -199,6 +199,12 @@ class Store {
       bool exclusive_to_sweep);
   absl::StatusOr<std::string> ResolveSweepId(Db* db,
                                              const std::string& id_or_name);
+  // In one transaction: marks LOST (counted against the LOST budget) and
+  // re-queues or fails every job `select_ids` (a SELECT of job ids, bound by
+  // `bind`) returns; returns their ids. ReapExpired and ReleaseWorkerLeases.
+  absl::StatusOr<std::vector<std::string>> LoseLeases(
+      const std::string& select_ids, const std::function<void(Stmt&)>& bind,
+      const std::string& message);
   absl::Status RequeueOrFailLocked(const std::string& job_id,
                                    const std::string& outcome_state,
                                    bool count_error, bool count_lost,
