@@ -194,11 +194,7 @@ TEST_F(ChaosTest, WorkerAndCoordinatorKillsLeaveTheUndisturbedResults) {
   RecordProperty("coordinator_kills", coordinator_killed);
   RecordProperty("lost_attempts", lost);
 
-  coord_.Signal(SIGTERM);
-  ASSERT_EQ(coord_.Wait(20), 0);
-  e2e::RunResult check = e2e::RunProgram(
-      {e2e::Bin("mtcoord"), "check", "--data-dir", root_ + "/coord"});
-  EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
+  StopCoordinatorAndCheck();
 }
 
 }  // namespace

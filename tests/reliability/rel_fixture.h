@@ -32,6 +32,15 @@ class CoordinatorTest : public ::testing::Test {
                        root_ + "/coord.log", FastCoordFlags());
     ASSERT_FALSE(addr_.empty()) << Tail(root_ + "/coord.log");
   }
+  // Stops the coordinator cleanly (exit 0) and checks its index with
+  // `mtcoord check` (PRAGMA quick_check).
+  void StopCoordinatorAndCheck() {
+    coord_.Signal(SIGTERM);
+    ASSERT_EQ(coord_.Wait(20), 0);
+    e2e::RunResult check = e2e::RunProgram(
+        {e2e::Bin("mtcoord"), "check", "--data-dir", root_ + "/coord"});
+    EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
+  }
   void TearDown() override {
     coord_.Signal(SIGTERM);
     coord_.Wait(10);

@@ -359,11 +359,7 @@ TEST_F(WorkerKillTest, CollectJobsSucceedExactlyOnceUnderRandomKills) {
   EXPECT_GT(kill_moments_["startup"], 0) << Report();
   EXPECT_GT(lost, 0) << Report();
   // The index is intact.
-  coord_.Signal(SIGTERM);
-  ASSERT_EQ(coord_.Wait(20), 0);
-  e2e::RunResult check = e2e::RunProgram(
-      {e2e::Bin("mtcoord"), "check", "--data-dir", root_ + "/coord"});
-  EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
+  StopCoordinatorAndCheck();
 }
 
 // Stalled worker (a network partition; docs/reliability.md): a worker holding a
@@ -486,11 +482,7 @@ TEST_F(WorkerKillTest, TrainAndEvalSucceedExactlyOnceAndResultsMatchCells) {
   for (const auto& r : raw) evals.insert(r.value("job", ""));
   EXPECT_EQ(raw.size(), static_cast<size_t>(cells)) << raw.dump();
   EXPECT_EQ(evals.size(), static_cast<size_t>(cells));
-  coord_.Signal(SIGTERM);
-  ASSERT_EQ(coord_.Wait(20), 0);
-  e2e::RunResult check = e2e::RunProgram(
-      {e2e::Bin("mtcoord"), "check", "--data-dir", root_ + "/coord"});
-  EXPECT_EQ(check.exit_code, 0) << check.out << check.err;
+  StopCoordinatorAndCheck();
 }
 
 }  // namespace
