@@ -1,7 +1,7 @@
 # mtmarl: offline multi-task multi-agent RL experiment service.
 #
 # Components (the main libraries; docs/architecture.md has the folders):
-#   mtmarl_common          envs/common/    status macros, logging, seeded RNG, file I/O (Abseil)
+#   mtmarl_common          common/         status macros, logging, seeded RNG, file I/O (Abseil)
 #   mtmarl_envs_core       envs/core/      Env/Task API, FamilyLayout, VecEnv, policies
 #   mtmarl_envs_{lbf,rware,connector,smax} envs/<family>/  the four environment families
 #   mtmarl_envs            envs/registry/  task registry over the four families
@@ -58,7 +58,7 @@ if(MTMARL_WITH_TORCH)
   find_package(Torch REQUIRED)
   separate_arguments(TORCH_CXX_FLAGS_LIST UNIX_COMMAND "${TORCH_CXX_FLAGS}")
   # One precompiled header shared by every LibTorch target (REUSE_FROM).
-  add_library(mtmarl_torch_pch OBJECT envs/common/torch_pch.cc)
+  add_library(mtmarl_torch_pch OBJECT worker/runtime/torch_pch.cc)
   target_link_libraries(mtmarl_torch_pch PUBLIC ${TORCH_LIBRARIES})
   # -pthread everywhere: gRPC targets add it (it defines _REENTRANT), and a PCH
   # built without it would be rejected for them.
@@ -136,6 +136,7 @@ if(MTMARL_FUZZ)
   # Instrument everything the fuzz targets link; build nothing else.
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
+  add_subdirectory(common)
   add_subdirectory(envs)
   add_subdirectory(worker/data)
   add_subdirectory(server/sweep)
@@ -143,6 +144,7 @@ if(MTMARL_FUZZ)
   return()
 endif()
 
+add_subdirectory(common)
 add_subdirectory(envs)
 if(NOT MTMARL_TRAINING_CORE_ONLY)
   add_subdirectory(proto)
@@ -156,7 +158,7 @@ add_subdirectory(tests)
 if(MTMARL_BUILD_BENCHMARKS)
   add_subdirectory(bench)
 endif()
-# Every program prints its provenance with --version (envs/common/provenance.h;
+# Every program prints its provenance with --version (common/provenance.h;
 # tests/foundation/version_flag_test runs each).
 set(programs_with_version "")
 foreach(program mtcoord mtctl mtworker mtdata mttrain mteval mtenv)

@@ -65,7 +65,7 @@ for e in "${EMB[@]}"; do
   done
 done
 # The peer once more with the heap settings our programs apply to themselves
-# (envs/common/allocator.h; glibc reads the same settings from these
+# (worker/runtime/allocator.h; glibc reads the same settings from these
 # variables), so the table shows how much of the ratio is the allocator.
 for e in "${EMB[@]}"; do
   run peerheap_${e} env OMP_NUM_THREADS=$THREADS MALLOC_MMAP_MAX_=0 MALLOC_ARENA_MAX=1 \

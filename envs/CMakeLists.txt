@@ -1,4 +1,3 @@
-add_subdirectory(common)
 # Environment families and the task registry are added by the Environments issue.
 foreach(dir core lbf rware connector smax registry coverage cli)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)

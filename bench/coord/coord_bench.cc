@@ -34,8 +34,8 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/synchronization/mutex.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
+#include "common/file_util.h"
+#include "common/logging.h"
 #include "grpcpp/grpcpp.h"
 #include "ping.grpc.pb.h"
 #include "server/client/coord_client.h"

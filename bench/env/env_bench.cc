@@ -44,7 +44,7 @@
 #include "CLI/CLI.hpp"
 #include "absl/strings/match.h"
 #include "absl/strings/str_format.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/vec_env.h"
 #include "envs/registry/registry.h"

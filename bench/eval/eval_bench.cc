@@ -25,7 +25,7 @@
 #include <thread>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/allocator.h"
+#include "worker/runtime/allocator.h"
 #include "envs/registry/registry.h"
 #include "envs/rware/rware_env.h"
 #include "worker/algos/algorithm.h"
@@ -45,7 +45,7 @@ std::string LoadAverage() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Keep LibTorch's large blocks in the heap (envs/common/allocator.h).
+  // Keep LibTorch's large blocks in the heap (worker/runtime/allocator.h).
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"eval_bench: batched vs one-at-a-time evaluation"};

@@ -19,7 +19,7 @@
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_replace.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "envs/registry/registry.h"
 #include "worker/data/collect.h"
 #include "worker/data/sampler.h"

@@ -23,8 +23,8 @@
 #include <thread>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/allocator.h"
-#include "envs/common/rng.h"
+#include "worker/runtime/allocator.h"
+#include "common/rng.h"
 #include "worker/model/sable.h"
 #include "worker/train/trainer.h"
 
@@ -96,7 +96,7 @@ double UpdateFlops(mtmarl::model::SableNetImpl& model, int64_t batch,
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Keep LibTorch's large blocks in the heap (envs/common/allocator.h).
+  // Keep LibTorch's large blocks in the heap (worker/runtime/allocator.h).
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"train_bench: Sable update time"};

@@ -1,6 +1,6 @@
 #include "client/ctl/output.h"
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

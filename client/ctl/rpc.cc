@@ -14,7 +14,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/strip.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "mtmarl/v1/artifacts.grpc.pb.h"
 
 namespace mtmarl::ctl {

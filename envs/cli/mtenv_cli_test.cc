@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "envs/registry/registry.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"

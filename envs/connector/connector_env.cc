@@ -11,8 +11,8 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
-#include "envs/common/status_macros.h"
+#include "common/logging.h"
+#include "common/status_macros.h"
 #include "envs/core/json_util.h"
 
 namespace mtmarl::envs {

@@ -24,7 +24,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/types/span.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/env.h"
 #include "envs/core/vec_env_writer.h"
 #include "nlohmann/json.hpp"

@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "envs/connector/connector_test_util.h"
 #include "envs/core/alloc_counter_for_test.h"
 #include "gmock/gmock.h"

@@ -5,7 +5,7 @@
 #include <cstdlib>
 #include <utility>
 
-#include "envs/common/logging.h"
+#include "common/logging.h"
 
 namespace mtmarl::envs {
 namespace {

@@ -34,7 +34,7 @@
 #include <vector>
 
 #include "absl/types/span.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/connector/connector_env.h"
 #include "envs/core/policy.h"
 

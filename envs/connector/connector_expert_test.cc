@@ -5,7 +5,7 @@
 #include <set>
 #include <vector>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "envs/connector/connector_env.h"
 #include "envs/connector/connector_test_util.h"
 #include "gmock/gmock.h"

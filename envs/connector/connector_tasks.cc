@@ -5,7 +5,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
+#include "common/logging.h"
 #include "envs/connector/connector_expert.h"
 
 namespace mtmarl::envs {

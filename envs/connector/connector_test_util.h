@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "absl/types/span.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "nlohmann/json.hpp"
 
 namespace mtmarl::envs::testing {

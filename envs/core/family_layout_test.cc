@@ -2,7 +2,7 @@
 
 #include <vector>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "envs/core/toy_env_for_test.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"

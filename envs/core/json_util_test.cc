@@ -1,6 +1,6 @@
 #include "envs/core/json_util.h"
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "absl/types/span.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/env.h"
 
 namespace mtmarl::envs {

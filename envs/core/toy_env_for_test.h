@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/env.h"
 #include "envs/core/task.h"
 

@@ -6,7 +6,7 @@
 #include <thread>
 #include <vector>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "envs/core/alloc_counter_for_test.h"
 #include "envs/core/toy_env_for_test.h"
 #include "gmock/gmock.h"

@@ -20,7 +20,7 @@
 #include <memory>
 #include <vector>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/vec_env.h"
 #include "gtest/gtest.h"

@@ -6,7 +6,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 
 namespace mtmarl::coverage {
 namespace {

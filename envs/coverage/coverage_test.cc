@@ -2,8 +2,8 @@
 
 #include <cmath>
 
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

@@ -10,7 +10,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 #include "envs/core/canvas.h"
 #include "envs/core/json_util.h"
 

@@ -28,7 +28,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/env.h"
 #include "envs/core/vec_env_writer.h"
 #include "nlohmann/json.hpp"

@@ -1,7 +1,7 @@
 #include "envs/lbf/lbf_tasks.h"
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
+#include "common/logging.h"
 #include "envs/lbf/lbf_expert.h"
 
 namespace mtmarl::envs {

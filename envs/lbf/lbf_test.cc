@@ -6,7 +6,7 @@
 #include <numeric>
 #include <vector>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "envs/core/alloc_counter_for_test.h"
 #include "envs/core/vec_env_test_util.h"
 #include "envs/lbf/lbf_expert.h"

@@ -7,8 +7,8 @@
 #include <vector>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "envs/core/canvas.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/vec_env.h"

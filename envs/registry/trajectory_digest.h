@@ -31,7 +31,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/types/span.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/task.h"
 #include "envs/core/vec_env.h"

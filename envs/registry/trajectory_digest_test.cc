@@ -12,7 +12,7 @@
 #include <sstream>
 
 #include "absl/strings/str_format.h"
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

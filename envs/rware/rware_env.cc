@@ -6,8 +6,8 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
-#include "envs/common/status_macros.h"
+#include "common/logging.h"
+#include "common/status_macros.h"
 
 namespace mtmarl::envs {
 namespace {

@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-#include "envs/common/logging.h"
+#include "common/logging.h"
 #include "envs/rware/rware_env.h"
 
 namespace mtmarl::envs {

@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/policy.h"
 #include "envs/rware/rware_env.h"
 #include "envs/rware/rware_expert.h"

@@ -8,8 +8,8 @@
 #include <memory>
 #include <vector>
 
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "envs/core/policy.h"
 #include "envs/rware/rware_env.h"
 #include "envs/rware/rware_tasks.h"

@@ -6,7 +6,7 @@
 #include <string>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
+#include "common/logging.h"
 #include "envs/rware/rware_expert.h"
 
 namespace mtmarl::envs {

@@ -9,8 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "envs/core/vec_env_test_util.h"
 #include "envs/rware/rware_env.h"
 #include "envs/rware/rware_tasks.h"

@@ -1,7 +1,7 @@
 #include "envs/smax/smax_config.h"
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 #include "envs/smax/smax_json.h"
 
 namespace mtmarl::envs {

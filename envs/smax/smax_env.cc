@@ -7,8 +7,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "envs/common/logging.h"
-#include "envs/common/status_macros.h"
+#include "common/logging.h"
+#include "common/status_macros.h"
 #include "envs/smax/smax_json.h"
 
 namespace mtmarl::envs {

@@ -10,8 +10,8 @@
 #include <sstream>
 #include <vector>
 
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "envs/core/alloc_counter_for_test.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"

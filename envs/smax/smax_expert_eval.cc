@@ -27,7 +27,7 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/smax/smax_env.h"
 #include "envs/smax/smax_expert.h"
 #include "envs/smax/smax_planner.h"

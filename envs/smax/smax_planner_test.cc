@@ -7,8 +7,8 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "envs/core/alloc_counter_for_test.h"
 #include "envs/core/policy.h"
 #include "envs/core/toy_env_for_test.h"

@@ -3,7 +3,7 @@
 #include <memory>
 #include <string>
 
-#include "envs/common/logging.h"
+#include "common/logging.h"
 #include "envs/smax/smax_env.h"
 #include "envs/smax/smax_planner.h"
 

@@ -9,8 +9,8 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 #include "server/sweep/digest.h"
 
 namespace mtmarl::artifacts {

@@ -18,8 +18,8 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/synchronization/mutex.h"
-#include "envs/common/logging.h"
-#include "envs/common/provenance.h"
+#include "common/logging.h"
+#include "common/provenance.h"
 #include "google/protobuf/stubs/common.h"
 #include "grpcpp/grpcpp.h"
 #include "server/service/auth.h"

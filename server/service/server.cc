@@ -11,10 +11,10 @@
 #include <unordered_map>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/grpcpp.h"
 #include "grpcpp/health_check_service_interface.h"

@@ -4,7 +4,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 
 namespace mtmarl::store {
 namespace {

@@ -13,8 +13,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "envs/common/logging.h"
-#include "envs/common/status_macros.h"
+#include "common/logging.h"
+#include "common/status_macros.h"
 #include "nlohmann/json.hpp"
 #include "server/store/schema.h"
 

@@ -3,8 +3,8 @@
 #include <set>
 #include <string>
 
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "envs/coverage/coverage.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"

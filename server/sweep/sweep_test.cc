@@ -3,7 +3,7 @@
 #include <set>
 #include <string>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/digest.h"

@@ -8,7 +8,7 @@
 #include <chrono>
 #include <string>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/sweep.h"

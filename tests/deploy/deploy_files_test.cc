@@ -17,8 +17,8 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "yaml-cpp/yaml.h"

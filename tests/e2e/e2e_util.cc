@@ -8,7 +8,7 @@
 #include <cstdlib>
 #include <thread>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 
 namespace mtmarl::e2e {
 

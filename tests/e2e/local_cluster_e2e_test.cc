@@ -10,7 +10,7 @@
 #include <fstream>
 
 #include "client/ctl/local_cluster.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/e2e/e2e_util.h"

@@ -7,7 +7,7 @@
 #include <cstdlib>
 #include <string>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gtest/gtest.h"
 
 namespace mtmarl {

@@ -1,4 +1,4 @@
-// Every program answers --version with its provenance (envs/common/
+// Every program answers --version with its provenance (common/
 // provenance.h): exit 0, "<program> (mtmarl)", the commit the build was made
 // from (the same for every program, and a commit of the source tree), the
 // build type, compiler and libraries. The list comes from CMake (the
@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/provenance.h"
+#include "common/provenance.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

@@ -18,7 +18,7 @@
 #include <set>
 #include <thread>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "gtest/gtest.h"
 #include "tests/reliability/rel_fixture.h"
 #include "tests/reliability/rel_util.h"

@@ -20,7 +20,7 @@
 #include <fstream>
 #include <functional>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/client/coord_client.h"

@@ -22,7 +22,7 @@
 #include <fstream>
 #include <thread>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"

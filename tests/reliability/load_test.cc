@@ -15,7 +15,7 @@
 #include <thread>
 #include <unordered_map>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gtest/gtest.h"
 #include "server/client/coord_client.h"
 #include "tests/reliability/rel_util.h"

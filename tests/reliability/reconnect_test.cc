@@ -14,7 +14,7 @@
 #include <sstream>
 #include <thread>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gtest/gtest.h"
 #include "tests/reliability/rel_fixture.h"
 #include "tests/reliability/rel_util.h"

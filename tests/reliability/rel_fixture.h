@@ -12,7 +12,7 @@
 
 #include <string>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gtest/gtest.h"
 #include "tests/reliability/rel_util.h"
 

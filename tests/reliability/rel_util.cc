@@ -10,7 +10,7 @@
 #include <sstream>
 #include <thread>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

@@ -11,8 +11,8 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_split.h"
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/sweep.h"

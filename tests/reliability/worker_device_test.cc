@@ -11,7 +11,7 @@
 #include <fstream>
 #include <thread>
 
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/reliability/rel_fixture.h"

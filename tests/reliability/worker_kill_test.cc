@@ -17,8 +17,8 @@
 #include <set>
 #include <thread>
 
-#include "envs/common/file_util.h"
-#include "envs/common/rng.h"
+#include "common/file_util.h"
+#include "common/rng.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/reliability/rel_fixture.h"

@@ -32,7 +32,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "worker/algos/algo_config.h"
 #include "worker/data/batch.h"
 #include "worker/model/sable.h"

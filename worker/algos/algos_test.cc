@@ -6,7 +6,7 @@
 
 #include <cmath>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "worker/algos/algorithm.h"
 #include "worker/algos/hl_gauss.h"
 

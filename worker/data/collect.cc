@@ -17,12 +17,12 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/progress.h"
-#include "envs/common/provenance.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/progress.h"
+#include "common/provenance.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
 #include "envs/registry/registry.h"
 
 namespace mtmarl::data {

@@ -67,7 +67,7 @@ struct CollectConfig {
   int compression_level = 3;
   int64_t chunk_target_bytes = 1 << 19;  // raw bytes per chunk (~512 KiB)
   bool resume = true;  // continue a matching `<out>.partial`; false = restart
-  bool show_progress = true;  // progress bar on stderr (envs/common/progress.h)
+  bool show_progress = true;  // progress bar on stderr (common/progress.h)
   TaskResolver resolve_task;  // empty = RegistryTaskResolver()
 };
 

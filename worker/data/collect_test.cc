@@ -8,10 +8,10 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/provenance.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/provenance.h"
+#include "common/status_matchers.h"
 #include "envs/registry/registry.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"

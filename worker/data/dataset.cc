@@ -6,8 +6,8 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 
 namespace mtmarl::data {
 namespace {

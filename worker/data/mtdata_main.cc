@@ -21,7 +21,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/strings/str_cat.h"
-#include "envs/common/provenance.h"
+#include "common/provenance.h"
 #include "worker/data/collect.h"
 #include "worker/data/dataset.h"
 #include "worker/data/sampler.h"

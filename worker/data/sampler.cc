@@ -12,7 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 #include "envs/registry/registry.h"
 
 namespace mtmarl::data {

@@ -60,7 +60,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/task.h"
 #include "worker/data/batch.h"

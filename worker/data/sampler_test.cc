@@ -7,9 +7,9 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "worker/data/collect.h"

@@ -8,11 +8,11 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "worker/data/dataset.h"

@@ -13,8 +13,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "envs/common/file_util.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/status_macros.h"
 
 namespace mtmarl::data {
 

@@ -6,7 +6,8 @@ mtmarl_cc_library(NAME mtmarl_eval TORCH
   DEPS mtmarl_trainer mtmarl_algos mtmarl_model mtmarl_envs mtmarl_data_store
        mtmarl_common)
 
-mtmarl_cc_binary(NAME mteval TORCH SRCS mteval.cc DEPS mtmarl_eval CLI11::CLI11)
+mtmarl_cc_binary(NAME mteval TORCH SRCS mteval.cc
+  DEPS mtmarl_eval mtmarl_worker_runtime CLI11::CLI11)
 
 mtmarl_cc_test(NAME evaluator_test TORCH SRCS evaluator_test.cc DEPS mtmarl_eval mtmarl_train)
 mtmarl_cc_test(NAME train_resume_sampler_test TORCH SRCS train_resume_sampler_test.cc

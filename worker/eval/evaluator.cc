@@ -7,8 +7,8 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
 #include "envs/core/vec_env.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"

@@ -6,8 +6,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
 #include "worker/model/sable.h"

@@ -12,14 +12,14 @@
 #include <iostream>
 
 #include "absl/strings/str_split.h"
-#include "envs/common/allocator.h"
-#include "envs/common/file_util.h"
-#include "envs/common/provenance.h"
+#include "worker/runtime/allocator.h"
+#include "common/file_util.h"
+#include "common/provenance.h"
 #include "torch/version.h"
 #include "worker/eval/evaluator.h"
 
 int main(int argc, char** argv) {
-  // Keep LibTorch's large blocks in the heap (envs/common/allocator.h).
+  // Keep LibTorch's large blocks in the heap (worker/runtime/allocator.h).
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"mteval: evaluate a Sable checkpoint"};

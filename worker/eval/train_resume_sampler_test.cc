@@ -8,8 +8,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "worker/data/collect.h"
 #include "worker/data/obs_standardise.h"
 #include "worker/eval/evaluator.h"

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 
 namespace mtmarl::model {
 

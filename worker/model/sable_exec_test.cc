@@ -12,7 +12,7 @@
 
 #include <tuple>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "worker/model/sable.h"
 
 namespace mtmarl::model {

@@ -8,7 +8,7 @@
 
 #include <algorithm>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 
 namespace mtmarl::model {
 namespace {

@@ -8,7 +8,7 @@
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 
 namespace mtmarl::worker {
 namespace {

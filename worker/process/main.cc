@@ -15,9 +15,9 @@
 
 #include "CLI/CLI.hpp"
 #include "client/ctl/rpc.h"
-#include "envs/common/allocator.h"
-#include "envs/common/logging.h"
-#include "envs/common/provenance.h"
+#include "worker/runtime/allocator.h"
+#include "common/logging.h"
+#include "common/provenance.h"
 #include "google/protobuf/stubs/common.h"
 #include "grpcpp/grpcpp.h"
 #include "worker/process/runners.h"
@@ -70,7 +70,7 @@ bool ChooseDevice(const std::string& requested,
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Keep LibTorch's large blocks in the heap (envs/common/allocator.h).
+  // Keep LibTorch's large blocks in the heap (worker/runtime/allocator.h).
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   mtmarl::worker::WorkerConfig config;

@@ -1,7 +1,7 @@
 #include "worker/process/runners.h"
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 #include "worker/data/collect.h"
 
 namespace mtmarl::worker {

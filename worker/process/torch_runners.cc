@@ -14,9 +14,9 @@
 #include <thread>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
-#include "envs/common/provenance.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/provenance.h"
+#include "common/status_macros.h"
 #include "envs/registry/registry.h"
 #include "torch/torch.h"
 #include "worker/data/collect.h"

@@ -16,9 +16,9 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/provenance.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/provenance.h"
 
 namespace mtmarl::worker {
 namespace v1 = ::mtmarl::v1;

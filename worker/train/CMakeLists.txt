@@ -21,5 +21,6 @@ mtmarl_cc_library(NAME mtmarl_train TORCH
   HDRS run_training.h
   DEPS mtmarl_trainer mtmarl_eval mtmarl_data mtmarl_envs)
 
-mtmarl_cc_binary(NAME mttrain TORCH SRCS mttrain.cc DEPS mtmarl_train CLI11::CLI11)
+mtmarl_cc_binary(NAME mttrain TORCH SRCS mttrain.cc
+  DEPS mtmarl_train mtmarl_worker_runtime CLI11::CLI11)
 mtmarl_cc_test(NAME run_training_test TORCH SRCS run_training_test.cc DEPS mtmarl_train)

@@ -4,7 +4,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include "envs/common/status_matchers.h"
+#include "common/status_matchers.h"
 #include "worker/algos/algorithm.h"
 #include "worker/model/sable.h"
 #include "worker/train/toy_source.h"

@@ -11,8 +11,8 @@
 #include <cstdio>
 #include <iostream>
 
-#include "envs/common/allocator.h"
-#include "envs/common/provenance.h"
+#include "worker/runtime/allocator.h"
+#include "common/provenance.h"
 #include "nlohmann/json.hpp"
 #include "torch/version.h"
 #include "worker/train/run_training.h"
@@ -25,7 +25,7 @@ void OnSignal(int) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Keep LibTorch's large blocks in the heap (envs/common/allocator.h).
+  // Keep LibTorch's large blocks in the heap (worker/runtime/allocator.h).
   if (absl::Status s = mtmarl::ConfigureAllocator(); !s.ok())
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{

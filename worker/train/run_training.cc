@@ -5,9 +5,9 @@
 #include <filesystem>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/logging.h"
-#include "envs/common/provenance.h"
-#include "envs/common/status_macros.h"
+#include "common/logging.h"
+#include "common/provenance.h"
+#include "common/status_macros.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
 #include "worker/data/sampler.h"

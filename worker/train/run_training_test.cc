@@ -7,10 +7,10 @@
 
 #include <filesystem>
 
-#include "envs/common/file_util.h"
-#include "envs/common/provenance.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/provenance.h"
+#include "common/rng.h"
+#include "common/status_matchers.h"
 #include "worker/eval/evaluator.h"
 #include "worker/model/sable.h"
 

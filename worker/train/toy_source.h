@@ -14,7 +14,7 @@
 #include <cmath>
 #include <string>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 #include "worker/train/trainer.h"
 
 namespace mtmarl::train {

@@ -5,7 +5,7 @@
 #include <set>
 
 #include "absl/strings/str_cat.h"
-#include "envs/common/file_util.h"
+#include "common/file_util.h"
 
 namespace mtmarl::train {
 

@@ -9,10 +9,10 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
-#include "envs/common/file_util.h"
-#include "envs/common/logging.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
+#include "common/file_util.h"
+#include "common/logging.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
 #include "worker/algos/algorithm.h"
 #include "worker/model/sable.h"
 

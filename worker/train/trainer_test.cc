@@ -8,8 +8,8 @@
 
 #include <filesystem>
 
-#include "envs/common/file_util.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/status_matchers.h"
 #include "worker/model/sable.h"
 #include "worker/train/toy_source.h"
 

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "envs/common/rng.h"
+#include "common/rng.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
 

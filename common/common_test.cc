@@ -3,10 +3,10 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "envs/common/file_util.h"
-#include "envs/common/rng.h"
-#include "envs/common/status_macros.h"
-#include "envs/common/status_matchers.h"
+#include "common/file_util.h"
+#include "common/rng.h"
+#include "common/status_macros.h"
+#include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 

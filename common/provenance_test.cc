@@ -1,4 +1,4 @@
-#include "envs/common/provenance.h"
+#include "common/provenance.h"
 
 #include <cstdio>
 #include <cstdlib>

@@ -1,4 +1,4 @@
-#include "envs/common/status_macros.h"
+#include "common/status_macros.h"
 
 #include "absl/strings/str_cat.h"
 

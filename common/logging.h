@@ -1,4 +1,4 @@
-// File: envs/common/logging.h
+// File: common/logging.h
 //
 // Minimal leveled logging to stderr (Debian's Abseil has no absl/log).
 //
@@ -10,8 +10,8 @@
 // The minimum level is read once from $MTMARL_LOG_LEVEL (debug|info|warning|
 // error; default info) and can be changed with SetMinLogLevel.
 // Thread-safe: each message is written with a single locked write.
-#ifndef MTMARL_ENVS_COMMON_LOGGING_H_
-#define MTMARL_ENVS_COMMON_LOGGING_H_
+#ifndef MTMARL_COMMON_LOGGING_H_
+#define MTMARL_COMMON_LOGGING_H_
 
 #include <sstream>
 #include <string>
@@ -83,4 +83,4 @@ struct LogVoidify {
                        .stream()                                          \
                    << "Check failed: " #cond " "
 
-#endif  // MTMARL_ENVS_COMMON_LOGGING_H_
+#endif  // MTMARL_COMMON_LOGGING_H_

@@ -1,4 +1,4 @@
-#include "envs/common/progress.h"
+#include "common/progress.h"
 
 #include <unistd.h>
 

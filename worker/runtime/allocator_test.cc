@@ -4,7 +4,7 @@
 // heap keeps it, also for a 100 MB block in another thread (a thread arena
 // would mmap it whatever M_MMAP_MAX says). Its own executable: mallopt settings
 // are process-wide.
-#include "envs/common/allocator.h"
+#include "worker/runtime/allocator.h"
 
 #include <sys/resource.h>
 

@@ -1,11 +1,11 @@
-// File: envs/common/progress.h
+// File: common/progress.h
 //
 // Progress reporting for long jobs. On a TTY it redraws one bar line on
 // stderr (at most 10 times a second); otherwise it prints a plain line at
 // every 10% so logs stay readable. Optional callback for remote reporting.
 // Thread-safe: Add() may be called from several threads.
-#ifndef MTMARL_ENVS_COMMON_PROGRESS_H_
-#define MTMARL_ENVS_COMMON_PROGRESS_H_
+#ifndef MTMARL_COMMON_PROGRESS_H_
+#define MTMARL_COMMON_PROGRESS_H_
 
 #include <atomic>
 #include <chrono>
@@ -54,4 +54,4 @@ class Progress {
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_PROGRESS_H_
+#endif  // MTMARL_COMMON_PROGRESS_H_

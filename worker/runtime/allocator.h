@@ -16,8 +16,8 @@
 // Call once at the start of main(), before other threads start. Not
 // thread-safe; a no-op when MTMARL_MALLOC_DEFAULTS=1 is set (glibc defaults,
 // e.g. to compare).
-#ifndef MTMARL_ENVS_COMMON_ALLOCATOR_H_
-#define MTMARL_ENVS_COMMON_ALLOCATOR_H_
+#ifndef MTMARL_WORKER_RUNTIME_ALLOCATOR_H_
+#define MTMARL_WORKER_RUNTIME_ALLOCATOR_H_
 
 #include <cstddef>
 
@@ -42,4 +42,4 @@ absl::Status ConfigureAllocator(const AllocatorConfig& config = {});
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_ALLOCATOR_H_
+#endif  // MTMARL_WORKER_RUNTIME_ALLOCATOR_H_

@@ -1,4 +1,4 @@
-#include "envs/common/logging.h"
+#include "common/logging.h"
 
 #include <sys/time.h>
 #include <unistd.h>

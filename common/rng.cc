@@ -1,4 +1,4 @@
-#include "envs/common/rng.h"
+#include "common/rng.h"
 
 #include <cinttypes>
 #include <cmath>

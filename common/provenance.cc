@@ -1,4 +1,4 @@
-#include "envs/common/provenance.h"
+#include "common/provenance.h"
 
 #include <unistd.h>
 
@@ -11,7 +11,7 @@
 
 namespace mtmarl {
 namespace build_info {
-// Defined in the generated build_info.cc (envs/common/gen_build_info.cmake).
+// Defined in the generated build_info.cc (common/gen_build_info.cmake).
 extern const char kCommit[];
 extern const bool kDirty;
 extern const char kBuildType[];

@@ -1,4 +1,4 @@
-// File: envs/common/provenance.h
+// File: common/provenance.h
 //
 // Which code produced an artifact or a figure: the git commit of the source
 // tree this binary was built from (and whether that tree had uncommitted
@@ -16,8 +16,8 @@
 // Torch-free and gRPC-free: a program that links LibTorch, gRPC, protobuf or
 // SQLite adds their versions with AddLibraryVersion() at start (the headers
 // that know them are not this library's). Thread-safe.
-#ifndef MTMARL_ENVS_COMMON_PROVENANCE_H_
-#define MTMARL_ENVS_COMMON_PROVENANCE_H_
+#ifndef MTMARL_COMMON_PROVENANCE_H_
+#define MTMARL_COMMON_PROVENANCE_H_
 
 #include <map>
 #include <string>
@@ -61,4 +61,4 @@ std::string VersionText(const std::string& program);
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_PROVENANCE_H_
+#endif  // MTMARL_COMMON_PROVENANCE_H_

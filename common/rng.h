@@ -1,4 +1,4 @@
-// File: envs/common/rng.h
+// File: common/rng.h
 //
 // The project's one random number generator type. Every component that draws
 // random numbers owns an Rng seeded explicitly from (seed, stream), so runs are
@@ -10,8 +10,8 @@
 // The full state serialises to a string for checkpoints.
 //
 // Not thread-safe: one Rng per thread / env instance.
-#ifndef MTMARL_ENVS_COMMON_RNG_H_
-#define MTMARL_ENVS_COMMON_RNG_H_
+#ifndef MTMARL_COMMON_RNG_H_
+#define MTMARL_COMMON_RNG_H_
 
 #include <array>
 #include <cstdint>
@@ -87,4 +87,4 @@ uint64_t DeriveSeed(uint64_t seed, uint64_t id);
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_RNG_H_
+#endif  // MTMARL_COMMON_RNG_H_

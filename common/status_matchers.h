@@ -1,4 +1,4 @@
-// File: envs/common/status_matchers.h
+// File: common/status_matchers.h
 //
 // GoogleMock matchers for absl::Status and absl::StatusOr<T> (Debian's Abseil
 // has no absl_testing::IsOk / StatusIs). Test-only: link mtmarl_testing.
@@ -6,8 +6,8 @@
 //   EXPECT_THAT(Load(path), IsOk());
 //   EXPECT_THAT(Load(bad), StatusIs(absl::StatusCode::kNotFound,
 //   HasSubstr("x"))); ASSERT_OK_AND_ASSIGN(auto env, MakeEnv("lbf/8x8-2p-2f"));
-#ifndef MTMARL_ENVS_COMMON_STATUS_MATCHERS_H_
-#define MTMARL_ENVS_COMMON_STATUS_MATCHERS_H_
+#ifndef MTMARL_COMMON_STATUS_MATCHERS_H_
+#define MTMARL_COMMON_STATUS_MATCHERS_H_
 
 #include <ostream>
 #include <string>
@@ -72,4 +72,4 @@ MATCHER_P2(StatusIs, code, message_matcher,
 #define ASSERT_OK(expr) ASSERT_THAT((expr), ::mtmarl::testing::IsOk())
 #define EXPECT_OK(expr) EXPECT_THAT((expr), ::mtmarl::testing::IsOk())
 
-#endif  // MTMARL_ENVS_COMMON_STATUS_MATCHERS_H_
+#endif  // MTMARL_COMMON_STATUS_MATCHERS_H_

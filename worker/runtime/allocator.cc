@@ -1,4 +1,4 @@
-#include "envs/common/allocator.h"
+#include "worker/runtime/allocator.h"
 
 #include <malloc.h>
 

@@ -1,4 +1,4 @@
-// File: envs/common/status_macros.h
+// File: common/status_macros.h
 //
 // RETURN_IF_ERROR and ASSIGN_OR_RETURN for absl::Status / absl::StatusOr.
 // Debian 12's Abseil (20220623) ships neither ABSL_RETURN_IF_ERROR nor
@@ -9,8 +9,8 @@
 //     ASSIGN_OR_RETURN(std::string text, ReadFile(path));
 //     ...
 //   }
-#ifndef MTMARL_ENVS_COMMON_STATUS_MACROS_H_
-#define MTMARL_ENVS_COMMON_STATUS_MACROS_H_
+#ifndef MTMARL_COMMON_STATUS_MACROS_H_
+#define MTMARL_COMMON_STATUS_MACROS_H_
 
 #include <utility>
 
@@ -49,4 +49,4 @@ absl::Status Annotate(const absl::Status& status, absl::string_view context);
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_STATUS_MACROS_H_
+#endif  // MTMARL_COMMON_STATUS_MACROS_H_

@@ -1,6 +1,6 @@
 mtmarl_cc_library(NAME mtmarl_common
-  SRCS status_macros.cc logging.cc rng.cc file_util.cc progress.cc allocator.cc
-  HDRS status_macros.h logging.h rng.h file_util.h progress.h allocator.h
+  SRCS status_macros.cc logging.cc rng.cc file_util.cc progress.cc
+  HDRS status_macros.h logging.h rng.h file_util.h progress.h
   DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json Threads::Threads)
 
 if(MTMARL_BUILD_TESTS)
@@ -9,7 +9,6 @@ if(MTMARL_BUILD_TESTS)
 endif()
 
 mtmarl_cc_test(NAME common_test SRCS common_test.cc DEPS mtmarl_common)
-mtmarl_cc_test(NAME allocator_test SRCS allocator_test.cc DEPS mtmarl_common)
 
 # Build provenance (provenance.h): build_info.cc is regenerated at every build
 # by gen_build_info.cmake, rewritten only when the commit or dirty flag changed.

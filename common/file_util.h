@@ -1,10 +1,10 @@
-// File: envs/common/file_util.h
+// File: common/file_util.h
 //
 // Small filesystem helpers shared by every component. All writes are atomic:
 // data goes to a temporary file in the same directory, is fsync'ed, then
 // renamed over the target, so readers never see a partial file.
-#ifndef MTMARL_ENVS_COMMON_FILE_UTIL_H_
-#define MTMARL_ENVS_COMMON_FILE_UTIL_H_
+#ifndef MTMARL_COMMON_FILE_UTIL_H_
+#define MTMARL_COMMON_FILE_UTIL_H_
 
 #include <string>
 
@@ -32,4 +32,4 @@ absl::Status RemoveAll(const std::string& path);
 
 }  // namespace mtmarl
 
-#endif  // MTMARL_ENVS_COMMON_FILE_UTIL_H_
+#endif  // MTMARL_COMMON_FILE_UTIL_H_
