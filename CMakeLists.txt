@@ -6,7 +6,10 @@
 #   mtmarl_envs_{lbf,rware,connector,smax} envs/<family>/  the four environment families
 #   mtmarl_envs            envs/registry/  task registry over the four families
 #   mtmarl_coverage        envs/coverage/  proxy coverage over task descriptors
+#   mtmarl_jobspec         jobspec/        the job vocabulary: collect/model/algorithm/train/
+#                                          eval configs, their JSON form and validation
 #   mtmarl_proto           proto/          gRPC + Protobuf API (mtmarl.v1)
+#   mtmarl_worker_runtime  worker/runtime/ heap settings of the programs that train/evaluate
 #   mtmarl_data            worker/data/    offline datasets: collection, Zarr store, sampler
 #   mtmarl_model, mtmarl_algos, mtmarl_trainer, mtmarl_eval, mtmarl_train
 #                          worker/         LibTorch training core (network, losses, trainer,
@@ -138,6 +141,7 @@ if(MTMARL_FUZZ)
   add_link_options(-fsanitize=address,undefined)
   add_subdirectory(common)
   add_subdirectory(envs)
+  add_subdirectory(jobspec)
   add_subdirectory(worker/data)
   add_subdirectory(server/sweep)
   add_subdirectory(tests/reliability/fuzz)
@@ -146,6 +150,7 @@ endif()
 
 add_subdirectory(common)
 add_subdirectory(envs)
+add_subdirectory(jobspec)
 if(NOT MTMARL_TRAINING_CORE_ONLY)
   add_subdirectory(proto)
 endif()

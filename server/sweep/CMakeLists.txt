@@ -16,9 +16,10 @@ else()
 endif()
 
 mtmarl_cc_library(NAME mtmarl_sweep
-  SRCS sweep.cc task_catalog.cc yaml_limits.cc ${MTMARL_SWEEP_CATALOG}
-  HDRS sweep.h task_catalog.h yaml_limits.h
-  DEPS mtmarl_common mtmarl_coverage mtmarl_digest yaml-cpp nlohmann_json::nlohmann_json absl::status
+  SRCS sweep.cc sweep_parse.cc sweep_expand.cc sweep_scale.cc sweep_tasks.cc task_catalog.cc
+       yaml_limits.cc ${MTMARL_SWEEP_CATALOG}
+  HDRS sweep.h sweep_parse.h sweep_parser.h task_catalog.h yaml_limits.h
+  DEPS mtmarl_common mtmarl_jobspec mtmarl_coverage mtmarl_digest yaml-cpp nlohmann_json::nlohmann_json absl::status
        absl::statusor absl::strings ${MTMARL_SWEEP_CATALOG_DEPS})
 
 mtmarl_cc_test(NAME sweep_test SRCS sweep_test.cc DEPS mtmarl_sweep LABELS unit)

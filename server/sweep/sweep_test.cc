@@ -294,6 +294,17 @@ TEST(SweepTest, OtherValidationErrors) {
        "{train.lr: [1, 2]}\n"
        "train: {lr: [3, 4]}\n",
        "axis 'train.lr' is given twice"},
+      // Cells are validated by the job parser the worker runs: the shape
+      // rule points at the key's line and column, also inside an axis.
+      {"name: x\nenv: lbf\nalgorithms: oryx\ndataset: {rollouts: 1}\n"
+       "model: {embed_dim: 30, heads: 4}\n",
+       "5:20: model.embed_dim: 30 must be divisible by heads^2 (4^2 = 16)"},
+      {"name: x\nenv: lbf\nalgorithms: oryx\ndataset: {rollouts: 1}\n"
+       "model: {embed_dim: [64, 30], heads: 4}\n",
+       "5:25: model.embed_dim: 30 must be divisible by heads^2"},
+      {"name: x\nenv: lbf\nalgorithms: oryx\ndataset: {rollouts: 1}\n"
+       "train: {tau: 0}\n",
+       "5:14: train.tau: must be in (0, 1]"},
       {"name: x\nenv: [lbf\n", "YAML syntax error"},
       {"- a\n- b\n", "must be a mapping"},
       {"", "the sweep file is empty"},

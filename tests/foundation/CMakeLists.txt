@@ -10,3 +10,12 @@ if(MTMARL_NINJA)
   mtmarl_cc_test(NAME build_options_test SRCS build_options_test.cc
     DEPS mtmarl_common LABELS integration TIMEOUT 300)
 endif()
+if(MTMARL_BUILD_TESTS)
+  find_package(Python3 COMPONENTS Interpreter REQUIRED)
+  # The floors of docs/architecture.md: includes, links, folder cycles, file
+  # sizes.
+  add_test(NAME floors_test
+    COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/floors_test.py
+            ${PROJECT_SOURCE_DIR})
+  set_tests_properties(floors_test PROPERTIES LABELS unit TIMEOUT 60)
+endif()

@@ -33,7 +33,7 @@
 
 #include "absl/status/statusor.h"
 #include "common/rng.h"
-#include "worker/algos/algo_config.h"
+#include "jobspec/algo_config.h"
 #include "worker/data/batch.h"
 #include "worker/model/sable.h"
 

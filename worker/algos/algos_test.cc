@@ -114,7 +114,7 @@ ModelConfig TinyConfig(QHeadKind q) {
   c.obs_width = 3;
   c.num_actions = 2;
   c.embed_dim = 16;
-  c.num_heads = 2;
+  c.heads = 2;
   c.q_head = q;
   c.hl_gauss_bins = 21;
   c.value_min = -5;
@@ -332,7 +332,7 @@ class AllAlgorithmsTest : public ::testing::TestWithParam<AlgorithmKind> {
                                                     : QHeadKind::kHlGauss);
     mc.obs_width = 5;
     mc.num_actions = 4;
-    mc.num_blocks = 2;
+    mc.blocks = 2;
     return mc;
   }
   // head_scale multiplies the heads' output weights (their 0.01 init makes

@@ -38,7 +38,7 @@ class Oryx : public Algorithm {
       // 2. ICQ value weights on the target side: softmax per position over
       //    the sequences of the same task (tasks do not compete for weight).
       auto tq = target_q.gather(-1, a).squeeze(-1);
-      value_w = BatchSoftmaxWeights(tq / config_.value_temperature, m,
+      value_w = BatchSoftmaxWeights(tq / config_.value_temp, m,
                                     batch.task_onehot);
       // 3. Target: same slot, next step; (1 - terminated) stops bootstrapping
       //    at episode ends; truncated steps are masked out below.
@@ -62,7 +62,7 @@ class Oryx : public Algorithm {
       auto pi = log_pi.exp();
       auto baseline = (pi * out.q).sum(-1);  // pi = 0 where q = sentinel
       adv = q_data - baseline;
-      policy_w = BatchSoftmaxWeights(adv / config_.policy_temperature, m,
+      policy_w = BatchSoftmaxWeights(adv / config_.policy_temp, m,
                                      batch.task_onehot);
     }
     auto policy = TaskMaskedMean(-policy_w * log_pi_a, m, tasks);

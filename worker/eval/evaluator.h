@@ -31,7 +31,7 @@
 #include "envs/core/family_layout.h"
 #include "envs/core/task.h"
 #include "nlohmann/json.hpp"
-#include "worker/algos/algo_config.h"
+#include "jobspec/algo_config.h"
 #include "worker/data/obs_standardise.h"
 
 namespace mtmarl::model {

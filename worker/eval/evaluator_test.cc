@@ -25,7 +25,7 @@ model::ModelConfig ConfigFor(const envs::FamilyLayout& layout) {
   c.obs_width = layout.obs_width();
   c.num_actions = layout.max_actions();
   c.embed_dim = 16;
-  c.num_heads = 2;
+  c.heads = 2;
   c.hl_gauss_bins = 11;
   return c;
 }

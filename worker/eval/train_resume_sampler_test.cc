@@ -54,12 +54,12 @@ TrainJobConfig Job(algos::AlgorithmKind kind, const std::string& out_dir,
   cfg.dataset_dirs = {data_dir};
   cfg.algorithm.kind = kind;
   cfg.model.embed_dim = 16;
-  cfg.model.num_heads = 2;
+  cfg.model.heads = 2;
   cfg.model.hl_gauss_bins = 11;
   if (kind == algos::AlgorithmKind::kBc) {
     cfg.model.q_head = model::QHeadKind::kNone;
   }
-  cfg.train.num_updates = updates;
+  cfg.train.updates = updates;
   cfg.train.batch_size = 4;
   cfg.train.seq_len = 5;
   cfg.train.eval_every = 2;
@@ -101,7 +101,7 @@ TEST_P(SamplerResumeTest, ResumeIsBitIdentical) {
   ASSERT_OK_AND_ASSIGN(
       auto at_k, LoadModelFromCheckpoint(f.last_checkpoint, "cpu", nullptr));
   TrainJobConfig rest = first;
-  rest.train.num_updates = n;
+  rest.train.updates = n;
   ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(rest, nullptr, StopToken()));
   EXPECT_EQ(r.steps, n);
 

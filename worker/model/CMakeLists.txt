@@ -1,13 +1,8 @@
 # worker/model: the Sable / Oryx network (docs/models.md, 'Network').
-mtmarl_cc_library(NAME mtmarl_model_config
-  SRCS model_config.cc
-  HDRS model_config.h
-  DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json)
-
 mtmarl_cc_library(NAME mtmarl_model TORCH
   SRCS retention.cc sable.cc sable_exec.cc
   HDRS retention.h sable.h sable_exec.h
-  DEPS mtmarl_model_config mtmarl_common absl::statusor absl::strings)
+  DEPS mtmarl_jobspec mtmarl_common absl::statusor absl::strings)
 
 # The executor's element-wise loops vectorise only without FP-trap semantics.
 set_source_files_properties(sable_exec.cc PROPERTIES COMPILE_OPTIONS

@@ -121,11 +121,11 @@ SableNetImpl::SableNetImpl(const ModelConfig& config) : config_(config) {
   enc_norm = register_module("enc_norm", RMSNorm(d));
   enc_blocks = register_module("enc_blocks", torch::nn::ModuleList());
   dec_blocks = register_module("dec_blocks", torch::nn::ModuleList());
-  for (int b = 0; b < config.num_blocks; ++b) {
+  for (int b = 0; b < config.blocks; ++b) {
     enc_blocks->push_back(
-        EncodeBlock(d, config.num_heads, config.decay_scaling));
+        EncodeBlock(d, config.heads, config.decay_scaling));
     dec_blocks->push_back(
-        DecodeBlock(d, config.num_heads, config.decay_scaling));
+        DecodeBlock(d, config.heads, config.decay_scaling));
   }
   act_proj =
       register_module("act_proj", MakeLinear(config.num_actions + 1, d, false));
@@ -312,13 +312,13 @@ SableOutput SableNetImpl::Forward(const SableInputs& in, bool need_policy,
 
 SableState SableNetImpl::InitialState(int64_t batch,
                                       const torch::Device& device) const {
-  const int64_t h = config_.num_heads, hs = config_.embed_dim / h;
+  const int64_t h = config_.heads, hs = config_.embed_dim / h;
   auto zeros = [&] {
     return torch::zeros({batch, h, hs, hs},
                         torch::TensorOptions().device(device));
   };
   SableState s;
-  for (int blk = 0; blk < config_.num_blocks; ++blk) {
+  for (int blk = 0; blk < config_.blocks; ++blk) {
     s.enc.push_back(zeros());
     s.dec_self.push_back(zeros());
     s.dec_cross.push_back(zeros());

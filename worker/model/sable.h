@@ -31,7 +31,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "worker/model/model_config.h"
+#include "jobspec/model_config.h"
 #include "worker/model/retention.h"
 
 namespace mtmarl::model {

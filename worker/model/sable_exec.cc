@@ -258,8 +258,8 @@ absl::StatusOr<std::unique_ptr<SableExecutor>> SableExecutor::Create(
   ex->n_ = num_agents;
   ex->cap_ = capacity;
   ex->d_ = c.embed_dim;
-  ex->h_ = c.num_heads;
-  ex->hs_ = c.embed_dim / c.num_heads;
+  ex->h_ = c.heads;
+  ex->hs_ = c.embed_dim / c.heads;
   ex->o_ = c.obs_width;
   ex->a_ = c.num_actions;
   const int64_t d = ex->d_;
@@ -285,7 +285,7 @@ absl::StatusOr<std::unique_ptr<SableExecutor>> SableExecutor::Create(
     r.kappa = ToVector(m->decay());
     return r;
   };
-  for (int64_t blk = 0; blk < c.num_blocks; ++blk) {
+  for (int64_t blk = 0; blk < c.blocks; ++blk) {
     EncodeBlock eb(net.enc_blocks->ptr<EncodeBlockImpl>(blk));
     DecodeBlock db(net.dec_blocks->ptr<DecodeBlockImpl>(blk));
     Block b;
@@ -344,16 +344,16 @@ absl::StatusOr<std::unique_ptr<SableExecutor>> SableExecutor::Create(
   const size_t cap = static_cast<size_t>(capacity);
   const size_t tok = cap * static_cast<size_t>(num_agents);
   const size_t state = cap * ex->h_ * ex->hs_ * ex->hs_;
-  ex->s_enc_.assign(c.num_blocks, std::vector<float>(state));
-  ex->s_self_.assign(c.num_blocks, std::vector<float>(state));
-  ex->s_cross_.assign(c.num_blocks, std::vector<float>(state));
+  ex->s_enc_.assign(c.blocks, std::vector<float>(state));
+  ex->s_self_.assign(c.blocks, std::vector<float>(state));
+  ex->s_cross_.assign(c.blocks, std::vector<float>(state));
   ex->x_obs_.resize(tok * ex->o_);
   ex->rep_.resize(tok * d);
   ex->enc_x_.resize(tok * d);
   ex->enc_p_.resize(tok * 4 * d);
   ex->enc_r_.resize(tok * d);
   ex->enc_t_.resize(tok * d);
-  ex->cross_q_.assign(c.num_blocks, std::vector<float>(tok * d));
+  ex->cross_q_.assign(c.blocks, std::vector<float>(tok * d));
   ex->u_.resize(cap * d);
   ex->p_.resize(cap * 4 * d);
   ex->r_.resize(cap * d);

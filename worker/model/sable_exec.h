@@ -33,7 +33,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "worker/model/model_config.h"
+#include "jobspec/model_config.h"
 
 namespace mtmarl::model {
 

@@ -23,8 +23,8 @@ ModelConfig SmallConfig(int blocks, bool ffn_zero, QHeadKind q) {
   c.obs_width = 7;
   c.num_actions = 4;
   c.embed_dim = 16;
-  c.num_heads = 2;
-  c.num_blocks = blocks;
+  c.heads = 2;
+  c.blocks = blocks;
   c.q_head = q;
   c.hl_gauss_bins = 11;
   c.value_min = -2;

@@ -18,8 +18,8 @@ ModelConfig RwareConfig(int embed) {
   c.obs_width = 66;  // Jumanji RWARE, sensor range 1
   c.num_actions = 5;
   c.embed_dim = embed;
-  c.num_heads = 4;
-  c.num_blocks = 1;
+  c.heads = 4;
+  c.blocks = 1;
   c.q_head = QHeadKind::kHlGauss;
   c.hl_gauss_bins = 51;
   c.value_min = -20;
@@ -48,8 +48,8 @@ TEST(SableParamsTest, FormulaMatchesModuleForOtherShapes) {
         ModelConfig c = RwareConfig(32);
         c.obs_width = 71;
         c.num_actions = 7;
-        c.num_heads = 2;
-        c.num_blocks = blocks;
+        c.heads = 2;
+        c.blocks = blocks;
         c.q_head = q;
         c.policy_head = policy;
         SableNet net(c);
@@ -84,8 +84,8 @@ ModelConfig SmallConfig() {
   c.obs_width = 6;
   c.num_actions = 4;
   c.embed_dim = 16;
-  c.num_heads = 2;
-  c.num_blocks = 2;
+  c.heads = 2;
+  c.blocks = 2;
   c.q_head = QHeadKind::kHlGauss;
   c.hl_gauss_bins = 11;
   return c;
@@ -109,7 +109,7 @@ SableInputs RandomWindow(int64_t b, int64_t t, int64_t n, const ModelConfig& c,
 TEST(SableNetTest, InitialisationFollowsReference) {
   ModelConfig c = SmallConfig();
   c.embed_dim = 64;
-  c.num_heads = 4;
+  c.heads = 4;
   SableNet net(c);
   net->Initialize(1);
   EncodeBlock eb(net->enc_blocks->ptr<EncodeBlockImpl>(0));

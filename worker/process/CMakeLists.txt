@@ -12,11 +12,12 @@ if(TARGET mtmarl_proto AND TARGET mtmarl_data)
   if(TARGET mtmarl_train AND TARGET mtmarl_eval)
     # Train + eval runners: mtworker links LibTorch.
     mtmarl_cc_binary(NAME mtworker TORCH SRCS main.cc runners.cc torch_runners.cc
-      DEPS mtmarl_worker_process mtmarl_worker_runtime mtmarl_data mtmarl_train mtmarl_eval
+      DEPS mtmarl_worker_process mtmarl_worker_runtime mtmarl_jobspec mtmarl_data mtmarl_train mtmarl_eval
            CLI11::CLI11)
     set_property(GLOBAL PROPERTY MTMARL_WORKER_RUNS_TRAIN ON)
   else()
     mtmarl_cc_binary(NAME mtworker SRCS main.cc runners.cc collect_only_runners.cc
-      DEPS mtmarl_worker_process mtmarl_worker_runtime mtmarl_data CLI11::CLI11)
+      DEPS mtmarl_worker_process mtmarl_worker_runtime mtmarl_jobspec mtmarl_data
+           CLI11::CLI11)
   endif()
 endif()

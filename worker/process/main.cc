@@ -15,13 +15,13 @@
 
 #include "CLI/CLI.hpp"
 #include "client/ctl/rpc.h"
-#include "worker/runtime/allocator.h"
 #include "common/logging.h"
 #include "common/provenance.h"
 #include "google/protobuf/stubs/common.h"
 #include "grpcpp/grpcpp.h"
 #include "worker/process/runners.h"
 #include "worker/process/worker.h"
+#include "worker/runtime/allocator.h"
 
 // The training core's LibTorch, when this mtworker links it.
 #if __has_include("torch/version.h")

@@ -2,6 +2,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/file_util.h"
+#include "jobspec/collect_spec.h"
 #include "worker/data/collect.h"
 
 namespace mtmarl::worker {
@@ -14,29 +15,23 @@ std::string FullTaskName(const std::string& env, const std::string& task) {
 }
 
 JobOutcome RunCollect(JobContext& ctx) {
-  const json& p = ctx.payload();
-  data::CollectConfig config;
-  std::string quality;
-  try {
-    config.task =
-        FullTaskName(p.value("env", ""), p.at("task").get<std::string>());
-    const json& ds = p.at("dataset");
-    config.rollouts = ds.at("rollouts").get<int>();
-    // Every quality subset (all / low / high) is cut from the same full
-    // schedule by the sampler at training time, so collection ignores it.
-    quality = ds.value("quality", "all");
-    const json collect = p.value("collect", json::object());
-    // Defaults as the sweep's (docs/sweep-file.md): one evaluation of 128
-    // episodes per rollout, no step budget.
-    config.episodes_per_rollout = collect.value("episodes_per_rollout", 128);
-    config.steps_per_rollout = collect.value("steps_per_rollout", int64_t{0});
-    config.seed = collect.value("seed", 0);
-  } catch (const std::exception& e) {
+  // The payload in the job vocabulary (jobspec/collect_spec.h; the sweep
+  // expander checked it with the same parser).
+  auto spec = jobspec::CollectSpecFromPayload(ctx.payload());
+  if (!spec.ok()) {
     return JobOutcome::Failed(
-        absl::InvalidArgumentError(std::string("bad collect payload: ") +
-                                   e.what()),
+        absl::InvalidArgumentError(
+            absl::StrCat("bad collect payload: ", spec.status().message())),
         false);
   }
+  data::CollectConfig config;
+  config.task = FullTaskName(spec->env, spec->task);
+  config.rollouts = spec->rollouts;
+  config.episodes_per_rollout = spec->episodes_per_rollout;
+  config.steps_per_rollout = spec->steps_per_rollout;
+  config.seed = spec->seed;
+  // Every quality subset is cut by the sampler at training time.
+  const std::string quality = spec->quality;
   config.out_dir = ctx.work_dir() + "/dataset";
   config.threads = std::max(1, ctx.threads());
   config.show_progress = false;

@@ -18,6 +18,7 @@
 #include "common/provenance.h"
 #include "common/status_macros.h"
 #include "envs/registry/registry.h"
+#include "jobspec/eval_spec.h"
 #include "torch/torch.h"
 #include "worker/data/collect.h"
 #include "worker/data/dataset.h"
@@ -76,72 +77,17 @@ absl::StatusOr<double> ReferenceReturn(JobContext& ctx,
   return ref->mean;
 }
 
-absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
-    JobContext& ctx, std::vector<std::string>* notes) {
+absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(JobContext& ctx) {
   const json& p = ctx.payload();
-  const json tr = p.value("train", json::object());
-  const json mo = p.value("model", json::object());
-  const json ab = p.value("ablations", json::object());
-  json j;
-  j["env"] = p.at("env");
-  j["train_tasks"] = p.at("train_tasks");
-  j["algorithm"] = {{"algorithm", p.at("algorithm")}};
-  for (const auto& [from, to] :
-       std::vector<std::pair<std::string, std::string>>{
-           {"gamma", "gamma"},
-           {"tau", "tau"},
-           {"value_temp", "value_temperature"},
-           {"policy_temp", "policy_temperature"},
-           {"critic_coef", "critic_coef"},
-           {"cql_alpha", "cql_alpha"}}) {
-    if (tr.contains(from)) j["algorithm"][to] = tr[from];
-  }
-  // The paper ablates masking and shuffling together.
-  if (!ab.value("shuffle_agents", true)) {
-    j["algorithm"]["permutation"] = "none";
-    j["mask_padding"] = false;
-  }
-  j["model"] = json::object();
-  if (mo.contains("embed_dim")) j["model"]["embed_dim"] = mo["embed_dim"];
-  if (mo.contains("heads")) j["model"]["num_heads"] = mo["heads"];
-  if (mo.contains("blocks")) j["model"]["num_blocks"] = mo["blocks"];
-  if (mo.contains("decay_scaling"))
-    j["model"]["decay_scaling"] = mo["decay_scaling"];
-  if (!ab.value("hl_gauss", true)) j["model"]["q_head"] = "scalar";
-  // Ablation of the decoder-token fix (the old rule: zero after a pad).
-  if (ab.contains("zero_token_after_pad"))
-    j["model"]["zero_token_after_pad"] = ab["zero_token_after_pad"];
-  j["train"] = json::object();
-  for (const auto& [from, to] :
-       std::vector<std::pair<std::string, std::string>>{
-           {"updates", "num_updates"},
-           {"lr", "learning_rate"},
-           {"max_grad_norm", "max_grad_norm"},
-           {"batch_size", "batch_size"},
-           {"seq_len", "seq_len"},
-           {"eval_every", "eval_every"},
-           {"eval_episodes", "eval_episodes"},
-           {"checkpoint_every", "checkpoint_every"}}) {
-    if (tr.contains(from)) j["train"][to] = tr[from];
-  }
-  j["train"]["seed"] = p.value("seed", 0);
-  j["train"]["device"] = ctx.device();
-  j["train"]["torch_threads"] = std::max(1, ctx.threads());
-  // Dataset subset and the paper's ablations go to the sampler.
-  j["quality"] = p.value("dataset", json::object()).value("quality", "all");
-  // balanced_batching: false is the paper's ablation (one task per update);
-  // task_sampling names any of the three mixes and wins when given.
-  j["task_sampling"] =
-      ab.value("balanced_batching", true) ? "balanced" : "one_task";
-  if (ab.contains("task_sampling")) j["task_sampling"] = ab["task_sampling"];
-  // Agent-id one-hot: off unless the sweep asks (the paper feeds no ids).
-  if (ab.contains("agent_id")) j["with_agent_id"] = ab["agent_id"];
-  // Feature z-scores from the training datasets (off unless asked).
-  if (ab.contains("obs_standardisation"))
-    j["standardise_obs"] = ab["obs_standardisation"];
+  // The payload is a sweep cell in the job vocabulary; the expander checked
+  // it with this same parser at submit.
+  ASSIGN_OR_RETURN(train::TrainJobConfig config,
+                   train::TrainJobConfigFromJson(p, /*for_submit=*/true));
+  // What the worker decides: its device, its threads, where files go.
+  config.train.device = ctx.device();
+  config.train.torch_threads = std::max(1, ctx.threads());
+  config.out_dir = ctx.work_dir() + "/train";
   // Datasets: one input per train task.
-  json dirs = json::array();
-  json refs = json::object();
   for (const auto& d : p.at("datasets")) {
     const std::string input =
         d.value("input", "dataset/" + d.value("task", ""));
@@ -154,27 +100,24 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(
     }
     auto dir = ctx.FetchDir(*ref);
     if (!dir.ok()) return dir.status();
-    dirs.push_back(*dir);
+    config.dataset_dirs.push_back(*dir);
     auto manifest = data::ReadManifest(*dir);
-    if (manifest.ok()) refs[manifest->task] = manifest->reference.mean;
+    if (manifest.ok()) {
+      config.reference_returns[manifest->task] = manifest->reference.mean;
+    }
   }
-  j["dataset_dirs"] = dirs;
-  j["reference_returns"] = refs;
-  j["out_dir"] = ctx.work_dir() + "/train";
-  return train::TrainJobConfigFromJson(j);
+  return config;
 }
 
 }  // namespace
 
 JobOutcome RunTrain(JobContext& ctx) {
-  std::vector<std::string> notes;
   ctx.SetProgress(0, 0, "fetching datasets");
-  auto config = TrainConfigFromPayload(ctx, &notes);
+  auto config = TrainConfigFromPayload(ctx);
   if (!config.ok()) {
     const bool retryable = !absl::IsInvalidArgument(config.status());
     return JobOutcome::Failed(config.status(), retryable);
   }
-  for (const auto& n : notes) ctx.Log(n);
   const std::string out = config->out_dir;
   (void)MakeDirs(out);
   const std::string latest = out + "/" + train::kLatestCheckpoint;
@@ -226,13 +169,13 @@ JobOutcome RunTrain(JobContext& ctx) {
   } else {
     ctx.Log("starting from step 0");
   }
-  ctx.Log(absl::StrCat(
-      "training ", ctx.payload().value("algorithm", "?"), " on ",
-      config->train_tasks.size(), " task(s), ", config->train.num_updates,
-      " updates, device ", ctx.device(),
-      ctx.device() == "cpu" ? " (no CUDA available: training on the CPU)"
-                            : ""));
-  const int64_t total = config->train.num_updates;
+  ctx.Log(absl::StrCat("training ", ctx.payload().value("algorithm", "?"),
+                       " on ", config->train_tasks.size(), " task(s), ",
+                       config->train.updates, " updates, device ", ctx.device(),
+                       ctx.device() == "cpu"
+                           ? " (no CUDA available: training on the CPU)"
+                           : ""));
+  const int64_t total = config->train.updates;
   train::MetricsCallback on_metrics = [&](int64_t step,
                                           const train::Metrics& metrics) {
     for (const auto& [k, v] : metrics) {
@@ -360,24 +303,24 @@ JobOutcome RunEval(JobContext& ctx) {
   ctx.SetProgress(0, 0, "fetching checkpoint");
   auto path = ctx.FetchFile(*ck);
   if (!path.ok()) return JobOutcome::Failed(path.status(), true);
+  auto spec = jobspec::EvalSpecFromPayload(p);
+  if (!spec.ok()) {
+    return JobOutcome::Failed(
+        absl::InvalidArgumentError(
+            absl::StrCat("bad eval payload: ", spec.status().message())),
+        false);
+  }
   eval::EvalJobConfig config;
   config.checkpoint = *path;
   config.device = ctx.device();
-  config.options.episodes = p.value("episodes", 320);
-  config.options.seed = p.value("eval_seed", 0);
+  config.options.episodes = spec->episodes;
+  config.options.seed = spec->eval_seed;
   config.options.env_threads = std::max(1, ctx.threads());
   std::map<std::string, std::string> split_of;
-  try {
-    for (const auto& t : p.at("tasks")) {
-      const std::string name =
-          FullTaskName(p.value("env", ""), t.at("task").get<std::string>());
-      config.tasks.push_back(name);
-      split_of[name] = t.value("split", "test");
-    }
-  } catch (const std::exception& e) {
-    return JobOutcome::Failed(absl::InvalidArgumentError(
-                                  std::string("bad eval payload: ") + e.what()),
-                              false);
+  for (const jobspec::EvalTask& t : spec->tasks) {
+    const std::string name = FullTaskName(spec->env, t.task);
+    config.tasks.push_back(name);
+    split_of[name] = t.split;
   }
   ctx.SetProgress(0, 0, "reference returns");
   for (const auto& t : config.tasks) {

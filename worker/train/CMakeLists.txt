@@ -1,16 +1,9 @@
 # worker/train: trainer, checkpoints, job config, RunTraining, mttrain.
-find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
-mtmarl_cc_library(NAME mtmarl_train_config
-  SRCS train_config.cc
-  HDRS train_config.h
-  DEPS mtmarl_model_config mtmarl_algo_config mtmarl_common yaml-cpp
-       absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json)
-
 mtmarl_cc_library(NAME mtmarl_trainer TORCH
   SRCS trainer.cc
   HDRS trainer.h toy_source.h
-  DEPS mtmarl_algos mtmarl_model mtmarl_train_config mtmarl_common)
+  DEPS mtmarl_algos mtmarl_model mtmarl_jobspec mtmarl_common)
 
 mtmarl_cc_test(NAME trainer_test TORCH SRCS trainer_test.cc DEPS mtmarl_trainer)
 mtmarl_cc_test(NAME learning_test TORCH SRCS learning_test.cc DEPS mtmarl_trainer)

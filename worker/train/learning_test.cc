@@ -20,7 +20,7 @@ TrainerOptions Options(algos::AlgorithmKind kind) {
   o.model.obs_width = 2;
   o.model.num_actions = 2;
   o.model.embed_dim = 16;
-  o.model.num_heads = 2;
+  o.model.heads = 2;
   o.model.q_head = kind == algos::AlgorithmKind::kBc
                        ? model::QHeadKind::kNone
                        : model::QHeadKind::kHlGauss;
@@ -28,7 +28,7 @@ TrainerOptions Options(algos::AlgorithmKind kind) {
   o.model.value_min = -1;
   o.model.value_max = 1;
   o.algorithm.kind = kind;
-  o.train.num_updates = 300;
+  o.train.updates = 300;
   o.train.batch_size = 64;
   o.train.seq_len = 2;
   o.train.eval_every = 0;

@@ -40,7 +40,7 @@ int main(int argc, char** argv) {
       ->required();
   app.add_option("--device", device,
                  "auto | cpu | cuda[:K] (overrides train.device)");
-  app.add_option("--updates", updates, "override train.num_updates");
+  app.add_option("--updates", updates, "override train.updates");
   app.add_option("--out", out_dir, "override out_dir");
   app.add_flag("--no-resume", no_resume,
                "ignore an existing out_dir/checkpoint.pt");
@@ -53,7 +53,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (!device.empty()) config->train.device = device;
-  if (updates >= 0) config->train.num_updates = updates;
+  if (updates >= 0) config->train.updates = updates;
   if (!out_dir.empty()) config->out_dir = out_dir;
 
   mtmarl::train::StopToken stop;

@@ -16,7 +16,7 @@
 #include "absl/status/statusor.h"
 #include "envs/core/family_layout.h"
 #include "envs/core/task.h"
-#include "worker/train/train_config.h"
+#include "jobspec/train_config.h"
 #include "worker/train/trainer.h"
 
 namespace mtmarl::train {

@@ -56,8 +56,8 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
   cfg.train_tasks = {"lbf/8x8-2p-2f"};
   cfg.algorithm.kind = algos::AlgorithmKind::kOryx;
   cfg.model.embed_dim = 16;
-  cfg.model.num_heads = 2;
-  cfg.train.num_updates = 4;
+  cfg.model.heads = 2;
+  cfg.train.updates = 4;
   cfg.train.batch_size = 4;
   cfg.train.seq_len = 3;
   cfg.train.eval_every = 2;
@@ -94,7 +94,7 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
   EXPECT_NE(std::find(keys.begin(), keys.end(), "eval/mean_normalised_return"),
             keys.end());
   // Resume continues from the checkpoint.
-  cfg.train.num_updates = 6;
+  cfg.train.updates = 6;
   ASSERT_OK_AND_ASSIGN(TrainResult r2,
                        RunTraining(cfg, nullptr, StopToken(), run));
   EXPECT_EQ(r2.steps, 6);

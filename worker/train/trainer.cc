@@ -13,6 +13,7 @@
 #include "common/logging.h"
 #include "common/rng.h"
 #include "common/status_macros.h"
+#include "jobspec/legacy_keys.h"
 #include "worker/algos/algorithm.h"
 #include "worker/model/sable.h"
 
@@ -130,12 +131,15 @@ absl::StatusOr<CheckpointInfo> InfoFromDict(const TensorDict& dict,
     return absl::InvalidArgumentError(
         absl::StrCat(path, ": bad meta JSON: ", e.what()));
   }
-  ASSIGN_OR_RETURN(info.model, model::ModelConfigFromJson(meta.value(
-                                   "model", nlohmann::json::object())));
-  ASSIGN_OR_RETURN(info.algorithm, algos::AlgoConfigFromJson(meta.value(
-                                       "algorithm", nlohmann::json::object())));
-  ASSIGN_OR_RETURN(info.train, TrainConfigFromJson(meta.value(
-                                   "train", nlohmann::json::object())));
+  // Files from before the unified key names still load.
+  auto stored = [&](const char* key) {
+    return jobspec::UpgradeLegacyKeys(
+        meta.value(key, nlohmann::json::object()));
+  };
+  ASSIGN_OR_RETURN(info.model, model::ModelConfigFromJson(stored("model")));
+  ASSIGN_OR_RETURN(info.algorithm,
+                   algos::AlgoConfigFromJson(stored("algorithm")));
+  ASSIGN_OR_RETURN(info.train, TrainConfigFromJson(stored("train")));
   info.meta = meta.value("meta", nlohmann::json::object());
   info.step = dict.at("step").item<int64_t>();
   if (dict.contains("best_step")) {
@@ -252,7 +256,7 @@ struct Trainer::Impl {
       adam_m[i].mul_(tc.adam_beta1).add_(g, 1.0 - tc.adam_beta1);
       adam_v[i].mul_(tc.adam_beta2).addcmul_(g, g, 1.0 - tc.adam_beta2);
       auto denom = (adam_v[i] / bc2).sqrt_().add_(tc.adam_eps);
-      p.addcdiv_(adam_m[i], denom, -tc.learning_rate / bc1);
+      p.addcdiv_(adam_m[i], denom, -tc.lr / bc1);
     }
     if (!target.is_empty()) {
       const double tau = options.algorithm.tau;
@@ -420,11 +424,11 @@ absl::StatusOr<TrainResult> Trainer::Run(const StopToken& stop,
   int64_t window_steps = 0;
   TrainResult result;
   Metrics metrics;
-  while (im.step < tc.num_updates && !stop.stop_requested()) {
+  while (im.step < tc.updates && !stop.stop_requested()) {
     absl::Status s = Step(&metrics);
     if (!s.ok()) return s;
     ++window_steps;
-    if (im.step % tc.log_every == 0 || im.step == tc.num_updates) {
+    if (im.step % tc.log_every == 0 || im.step == tc.updates) {
       const auto now = Clock::now();
       const double secs =
           std::chrono::duration<double>(now - window_start).count();
@@ -436,7 +440,7 @@ absl::StatusOr<TrainResult> Trainer::Run(const StopToken& stop,
     }
     result.last_metrics = metrics;
     if (eval && tc.eval_every > 0 &&
-        (im.step % tc.eval_every == 0 || im.step == tc.num_updates)) {
+        (im.step % tc.eval_every == 0 || im.step == tc.updates)) {
       Metrics eval_metrics;
       absl::StatusOr<double> score;
       try {
@@ -467,7 +471,7 @@ absl::StatusOr<TrainResult> Trainer::Run(const StopToken& stop,
   }
   if (!latest.empty()) RETURN_IF_ERROR(SaveCheckpoint(latest));
   result.steps = im.step;
-  result.stopped = im.step < tc.num_updates;
+  result.stopped = im.step < tc.updates;
   result.best_step = im.best_step;
   result.best_score = im.best_step >= 0 ? im.best_score : 0.0;
   // A resumed run may lack the best file (a checkpoint from a worker whose

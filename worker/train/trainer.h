@@ -27,10 +27,10 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "nlohmann/json.hpp"
-#include "worker/algos/algo_config.h"
+#include "jobspec/algo_config.h"
 #include "worker/data/batch.h"
-#include "worker/model/model_config.h"
-#include "worker/train/train_config.h"
+#include "jobspec/model_config.h"
+#include "jobspec/train_config.h"
 
 namespace mtmarl::model {
 class SableNetImpl;
@@ -112,7 +112,7 @@ class Trainer {
   // (nothing is applied; checkpoints on disk stay the last good ones).
   absl::Status Step(Metrics* metrics = nullptr);
 
-  // Runs until train.num_updates updates in total (or stop), evaluating every
+  // Runs until train.updates updates in total (or stop), evaluating every
   // eval_every updates with `eval` (may be null), checkpointing every
   // checkpoint_every updates and at the end.
   absl::StatusOr<TrainResult> Run(const StopToken& stop,

@@ -10,6 +10,7 @@
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
+#include "jobspec/yaml_json.h"
 #include "worker/model/sable.h"
 #include "worker/train/toy_source.h"
 
@@ -25,7 +26,7 @@ TrainerOptions ToyOptions(algos::AlgorithmKind kind, const std::string& dir,
   o.model.obs_width = 2 + pads;
   o.model.num_actions = 2;
   o.model.embed_dim = 16;
-  o.model.num_heads = 2;
+  o.model.heads = 2;
   o.model.q_head = kind == algos::AlgorithmKind::kBc
                        ? model::QHeadKind::kNone
                        : model::QHeadKind::kHlGauss;
@@ -33,7 +34,7 @@ TrainerOptions ToyOptions(algos::AlgorithmKind kind, const std::string& dir,
   o.model.value_min = -1;
   o.model.value_max = 1;
   o.algorithm.kind = kind;
-  o.train.num_updates = 6;
+  o.train.updates = 6;
   o.train.batch_size = 8;
   o.train.seq_len = 3;
   o.train.eval_every = 0;
@@ -69,7 +70,7 @@ TEST_P(ResumeTest, ResumeIsBitIdentical) {
   const std::string dir = TempDir();
   const int n = 6, k = 3;
   TrainerOptions opts = ToyOptions(GetParam(), dir);
-  opts.train.num_updates = n;
+  opts.train.updates = n;
   opts.algorithm.permutation = algos::PermutationMode::kAllSlots;
   CoordinationToySource src_a(CoordinationToySource::Behaviour::kRandom, 8, 3,
                               9, 1);
@@ -121,7 +122,7 @@ INSTANTIATE_TEST_SUITE_P(Algorithms, ResumeTest,
 TEST(TrainerTest, NanStopsWithClearErrorAndKeepsLastGoodCheckpoint) {
   const std::string dir = TempDir();
   TrainerOptions opts = ToyOptions(algos::AlgorithmKind::kOryx, dir);
-  opts.train.num_updates = 10;
+  opts.train.updates = 10;
   opts.train.checkpoint_every = 1;
   CoordinationToySource src(CoordinationToySource::Behaviour::kRandom, 8, 3, 1,
                             1);
@@ -181,7 +182,7 @@ TEST(TrainerTest, CheckpointFromAnotherArchitectureNamesTensorAndShape) {
 TEST(TrainerTest, EvaluationSelectsBestCheckpointAndMetricsFlow) {
   const std::string dir = TempDir();
   TrainerOptions opts = ToyOptions(algos::AlgorithmKind::kCql, dir);
-  opts.train.num_updates = 8;
+  opts.train.updates = 8;
   opts.train.eval_every = 2;
   opts.train.log_every = 4;
   CoordinationToySource src(CoordinationToySource::Behaviour::kRandom, 8, 3, 1,
@@ -222,7 +223,7 @@ TEST(TrainerTest, EvaluationSelectsBestCheckpointAndMetricsFlow) {
 TEST(TrainerTest, StopTokenEndsEarlyWithCheckpoint) {
   const std::string dir = TempDir();
   TrainerOptions opts = ToyOptions(algos::AlgorithmKind::kBc, dir);
-  opts.train.num_updates = 1000;
+  opts.train.updates = 1000;
   CoordinationToySource src(CoordinationToySource::Behaviour::kCopy, 8, 3, 1,
                             1);
   ASSERT_OK_AND_ASSIGN(auto trainer, Trainer::Create(opts, &src));
@@ -250,19 +251,23 @@ TEST(TrainerTest, BadConfigsAreRejected) {
     EXPECT_THAT(Trainer::Create(opts, nullptr).status(),
                 StatusIs(absl::StatusCode::kUnavailable));
   }
-  auto job = YamlToJson("env: lbf\nout_dir: /tmp/x\nalgorithm: ppo\n");
+  // The job file (jobspec/train_config.h; more in jobspec_test): the sweep
+  // file's names, one parser.
+  auto job =
+      jobspec::YamlTextToJson("env: lbf\nout_dir: /tmp/x\nalgorithm: ppo\n");
   ASSERT_TRUE(job.ok());
   EXPECT_THAT(TrainJobConfigFromJson(*job).status(),
               StatusIs(absl::StatusCode::kInvalidArgument,
                        HasSubstr("unknown algorithm 'ppo'")));
-  auto typo = YamlToJson("env: lbf\nout_dir: /tmp/x\ntrain: {num_update: 5}\n");
-  EXPECT_THAT(
-      TrainJobConfigFromJson(*typo).status(),
-      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("num_update")));
-  auto good = YamlToJson(
-      "env: rware\nout_dir: /tmp/x\nalgorithm: {algorithm: cql, cql_alpha: 5}\n"
-      "model: {embed_dim: 128, q_head: scalar}\ntrain: {num_updates: 10, "
-      "device: cpu}\n"
+  auto typo = jobspec::YamlTextToJson(
+      "env: lbf\nout_dir: /tmp/x\ntrain: {update: 5}\n");
+  EXPECT_THAT(TrainJobConfigFromJson(*typo).status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("train.update: unknown key")));
+  auto good = jobspec::YamlTextToJson(
+      "env: rware\nout_dir: /tmp/x\nalgorithm: cql\n"
+      "model: {embed_dim: 128, q_head: scalar}\n"
+      "train: {updates: 10, device: cpu, cql_alpha: 5}\n"
       "train_tasks: [rware/tiny-2ag]\n");
   ASSERT_TRUE(good.ok());
   ASSERT_OK_AND_ASSIGN(TrainJobConfig cfg, TrainJobConfigFromJson(*good));
@@ -270,40 +275,14 @@ TEST(TrainerTest, BadConfigsAreRejected) {
   EXPECT_EQ(cfg.algorithm.cql_alpha, 5);
   EXPECT_EQ(cfg.model.embed_dim, 128);
   EXPECT_EQ(cfg.model.q_head, model::QHeadKind::kScalar);
-  EXPECT_EQ(cfg.train.num_updates, 10);
-  EXPECT_EQ(cfg.train.learning_rate, 1e-3);  // paper default kept
+  EXPECT_EQ(cfg.train.updates, 10);
+  EXPECT_EQ(cfg.train.device, "cpu");
+  EXPECT_EQ(cfg.train.lr, 1e-3);  // paper default kept
   ASSERT_OK_AND_ASSIGN(TrainJobConfig round,
                        TrainJobConfigFromJson(TrainJobConfigToJson(cfg)));
   EXPECT_EQ(round.train_tasks, cfg.train_tasks);
-  // Dataset subset and ablation switches for the sampler round-trip too.
-  EXPECT_EQ(cfg.quality, "all");
-  EXPECT_EQ(cfg.task_sampling, "balanced");
-  auto ablated = YamlToJson(
-      "env: lbf\nout_dir: /tmp/x\nquality: high\nbalance_tasks: false\n"
-      "mask_padding: false\nmax_rollouts: 6\n");
-  ASSERT_TRUE(ablated.ok());
-  ASSERT_OK_AND_ASSIGN(TrainJobConfig abl, TrainJobConfigFromJson(*ablated));
-  ASSERT_OK_AND_ASSIGN(TrainJobConfig abl2,
-                       TrainJobConfigFromJson(TrainJobConfigToJson(abl)));
-  EXPECT_EQ(abl2.quality, "high");
-  // The batching ablation is the paper's: one task per update.
-  EXPECT_EQ(abl2.task_sampling, "one_task");
-  EXPECT_FALSE(abl2.mask_padding);
-  EXPECT_EQ(abl2.max_rollouts, 6);
-  auto prop =
-      YamlToJson("env: lbf\nout_dir: /tmp/x\ntask_sampling: proportional\n");
-  ASSERT_OK_AND_ASSIGN(TrainJobConfig p, TrainJobConfigFromJson(*prop));
-  EXPECT_EQ(p.task_sampling, "proportional");
-  auto clash = YamlToJson(
-      "env: lbf\nout_dir: /tmp/x\nbalance_tasks: true\n"
-      "task_sampling: one_task\n");
-  EXPECT_THAT(
-      TrainJobConfigFromJson(*clash).status(),
-      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("disagree")));
-  auto bad_quality = YamlToJson("env: lbf\nout_dir: /tmp/x\nquality: superb\n");
-  EXPECT_THAT(
-      TrainJobConfigFromJson(*bad_quality).status(),
-      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("superb")));
+  EXPECT_EQ(round.model.q_head, model::QHeadKind::kScalar);
+  EXPECT_EQ(round.algorithm.cql_alpha, 5);
 }
 
 }  // namespace

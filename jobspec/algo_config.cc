@@ -1,10 +1,15 @@
-#include "worker/algos/algo_config.h"
+#include "jobspec/algo_config.h"
 
-#include <set>
+#include <algorithm>
+#include <utility>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "jobspec/key_error.h"
 
 namespace mtmarl::algos {
+
+using jobspec::KeyError;
 
 const char* AlgorithmName(AlgorithmKind kind) {
   switch (kind) {
@@ -26,10 +31,10 @@ absl::StatusOr<AlgorithmKind> ParseAlgorithm(const std::string& name) {
   if (name == "bc" || name == "bc_sable" || name == "mt_bc_sable") {
     return AlgorithmKind::kBc;
   }
-  return absl::InvalidArgumentError(
-      absl::StrCat("unknown algorithm '", name,
-                   "'; expected one of oryx (MT Oryx), cql (MT CQL-Sable), bc "
-                   "(MT BC-Sable)"));
+  return KeyError("algorithm",
+                  absl::StrCat("unknown algorithm '", name,
+                               "'; expected one of oryx (MT Oryx), cql (MT "
+                               "CQL-Sable), bc (MT BC-Sable)"));
 }
 
 const char* PermutationName(PermutationMode mode) {
@@ -56,63 +61,76 @@ nlohmann::json AlgoConfigToJson(const AlgoConfig& c) {
   return nlohmann::json{{"algorithm", AlgorithmName(c.kind)},
                         {"gamma", c.gamma},
                         {"tau", c.tau},
-                        {"value_temperature", c.value_temperature},
-                        {"policy_temperature", c.policy_temperature},
+                        {"value_temp", c.value_temp},
+                        {"policy_temp", c.policy_temp},
                         {"critic_coef", c.critic_coef},
                         {"cql_alpha", c.cql_alpha},
                         {"cql_double_q", c.cql_double_q},
                         {"permutation", PermutationName(c.permutation)}};
 }
 
+const std::vector<std::string>& AlgoConfigKeys() {
+  static const std::vector<std::string> keys = {
+      "gamma",       "tau",       "value_temp",   "policy_temp",
+      "critic_coef", "cql_alpha", "cql_double_q", "permutation"};
+  return keys;
+}
+
 absl::StatusOr<AlgoConfig> AlgoConfigFromJson(const nlohmann::json& j) {
   if (!j.is_object()) {
     return absl::InvalidArgumentError("algorithm config must be an object");
   }
-  static const std::set<std::string> kKeys = {
-      "algorithm",          "gamma",       "tau",       "value_temperature",
-      "policy_temperature", "critic_coef", "cql_alpha", "cql_double_q",
-      "permutation"};
+  const std::vector<std::string>& keys = AlgoConfigKeys();
   for (const auto& [key, value] : j.items()) {
-    if (!kKeys.count(key)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("algorithm config: unknown key '", key, "'"));
+    if (key != "algorithm" &&
+        std::find(keys.begin(), keys.end(), key) == keys.end()) {
+      return KeyError(absl::StrCat("train.", key), "unknown key");
     }
   }
   AlgoConfig c;
+  std::string at = "algorithm";
   try {
     if (j.contains("algorithm")) {
       auto kind = ParseAlgorithm(j.at("algorithm").get<std::string>());
       if (!kind.ok()) return kind.status();
       c.kind = *kind;
     }
+    at = "train.permutation";
     if (j.contains("permutation")) {
       auto mode = ParsePermutation(j.at("permutation").get<std::string>());
-      if (!mode.ok()) return mode.status();
+      if (!mode.ok()) return KeyError(at, mode.status().message());
       c.permutation = *mode;
     }
-    c.gamma = j.value("gamma", c.gamma);
-    c.tau = j.value("tau", c.tau);
-    c.value_temperature = j.value("value_temperature", c.value_temperature);
-    c.policy_temperature = j.value("policy_temperature", c.policy_temperature);
-    c.critic_coef = j.value("critic_coef", c.critic_coef);
-    c.cql_alpha = j.value("cql_alpha", c.cql_alpha);
+    for (const auto& [key, field] :
+         std::vector<std::pair<const char*, double*>>{
+             {"gamma", &c.gamma},
+             {"tau", &c.tau},
+             {"value_temp", &c.value_temp},
+             {"policy_temp", &c.policy_temp},
+             {"critic_coef", &c.critic_coef},
+             {"cql_alpha", &c.cql_alpha}}) {
+      at = absl::StrCat("train.", key);
+      *field = j.value(key, *field);
+    }
+    at = "train.cql_double_q";
     c.cql_double_q = j.value("cql_double_q", c.cql_double_q);
   } catch (const nlohmann::json::exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("algorithm config: wrong value type: ", e.what()));
+    return KeyError(at, absl::StrCat("wrong value type: ", e.what()));
   }
   if (!(c.gamma >= 0 && c.gamma <= 1)) {
-    return absl::InvalidArgumentError(
-        "algorithm config: gamma must be in [0, 1]");
+    return KeyError("train.gamma", "must be in [0, 1]");
   }
   if (!(c.tau > 0 && c.tau <= 1)) {
-    return absl::InvalidArgumentError(
-        "algorithm config: tau must be in (0, 1]");
+    return KeyError("train.tau", "must be in (0, 1]");
   }
-  if (!(c.value_temperature > 0) || !(c.policy_temperature > 0)) {
-    return absl::InvalidArgumentError(
-        "algorithm config: temperatures must be > 0");
+  if (!(c.value_temp > 0)) return KeyError("train.value_temp", "must be > 0");
+  if (!(c.policy_temp > 0)) {
+    return KeyError("train.policy_temp", "must be > 0");
   }
+  if (!(c.critic_coef >= 0)) {
+    return KeyError("train.critic_coef", "must be >= 0");
+  }
+  if (!(c.cql_alpha >= 0)) return KeyError("train.cql_alpha", "must be >= 0");
   return c;
 }
 

@@ -1,10 +1,13 @@
-#include "worker/model/model_config.h"
+#include "jobspec/model_config.h"
 
 #include <set>
 
 #include "absl/strings/str_cat.h"
+#include "jobspec/key_error.h"
 
 namespace mtmarl::model {
+
+using jobspec::KeyError;
 
 const char* QHeadKindName(QHeadKind kind) {
   switch (kind) {
@@ -26,47 +29,53 @@ absl::StatusOr<QHeadKind> ParseQHeadKind(const std::string& name) {
       "unknown q_head '", name, "'; expected one of none, scalar, hl_gauss"));
 }
 
-absl::Status ValidateModelConfig(const ModelConfig& c) {
-  auto bad = [](const std::string& msg) {
-    return absl::InvalidArgumentError(absl::StrCat("model config: ", msg));
-  };
-  if (c.obs_width <= 0) return bad("obs_width must be > 0");
-  if (c.num_actions <= 0) return bad("num_actions must be > 0");
-  if (c.embed_dim <= 0 || c.num_heads <= 0 || c.num_blocks <= 0) {
-    return bad("embed_dim, num_heads and num_blocks must be > 0");
+absl::Status ValidateModelSettings(const ModelConfig& c) {
+  if (c.embed_dim <= 0) return KeyError("model.embed_dim", "must be > 0");
+  if (c.heads <= 0) return KeyError("model.heads", "must be > 0");
+  if (c.blocks <= 0) return KeyError("model.blocks", "must be > 0");
+  if (c.embed_dim % (c.heads * c.heads) != 0) {
+    return KeyError("model.embed_dim",
+                    absl::StrCat(c.embed_dim, " must be divisible by heads^2 (",
+                                 c.heads, "^2 = ", c.heads * c.heads,
+                                 "): GroupNorm splits each head of size D/H "
+                                 "into H groups (docs/models.md, 'Network')"));
   }
-  if (c.embed_dim % (c.num_heads * c.num_heads) != 0) {
-    return bad(absl::StrCat("embed_dim (", c.embed_dim,
-                            ") must be divisible by num_heads^2 (",
-                            c.num_heads * c.num_heads,
-                            "): GroupNorm splits each head of size D/H into H "
-                            "groups (docs/models.md, 'Network')"));
-  }
-  if (!(c.decay_scaling >= 0.0 && c.decay_scaling <= 1.0)) {
-    return bad("decay_scaling must be in [0, 1]");
+  if (!(c.decay_scaling > 0.0 && c.decay_scaling <= 1.0)) {
+    return KeyError("model.decay_scaling", "must be in (0, 1]");
   }
   if (c.q_head == QHeadKind::kHlGauss) {
-    if (c.hl_gauss_bins < 2) return bad("hl_gauss_bins must be >= 2");
+    if (c.hl_gauss_bins < 2) {
+      return KeyError("model.hl_gauss_bins", "must be >= 2");
+    }
     if (!(c.value_max > c.value_min)) {
-      return bad("value_max must be > value_min (HL-Gauss support)");
+      return KeyError("model.value_max",
+                      "must be > value_min (HL-Gauss support)");
     }
     if (!(c.hl_gauss_sigma_ratio > 0)) {
-      return bad("hl_gauss_sigma_ratio must be > 0");
+      return KeyError("model.hl_gauss_sigma_ratio", "must be > 0");
     }
   }
   if (!c.policy_head && c.q_head == QHeadKind::kNone) {
-    return bad("the network needs at least one head");
+    return KeyError("model.q_head", "the network needs at least one head");
   }
-  if (c.chunk_steps < 0) return bad("chunk_steps must be >= 0 (0 = auto)");
+  if (c.chunk_steps < 0) {
+    return KeyError("model.chunk_steps", "must be >= 0 (0 = auto)");
+  }
   return absl::OkStatus();
+}
+
+absl::Status ValidateModelConfig(const ModelConfig& c) {
+  if (c.obs_width <= 0) return KeyError("model.obs_width", "must be > 0");
+  if (c.num_actions <= 0) return KeyError("model.num_actions", "must be > 0");
+  return ValidateModelSettings(c);
 }
 
 nlohmann::json ModelConfigToJson(const ModelConfig& c) {
   return nlohmann::json{{"obs_width", c.obs_width},
                         {"num_actions", c.num_actions},
                         {"embed_dim", c.embed_dim},
-                        {"num_heads", c.num_heads},
-                        {"num_blocks", c.num_blocks},
+                        {"heads", c.heads},
+                        {"blocks", c.blocks},
                         {"decay_scaling", c.decay_scaling},
                         {"policy_head", c.policy_head},
                         {"q_head", QHeadKindName(c.q_head)},
@@ -85,14 +94,13 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
   }
   static const std::set<std::string> kKeys = {
       "obs_width",     "num_actions", "embed_dim",
-      "num_heads",     "num_blocks",  "decay_scaling",
+      "heads",         "blocks",      "decay_scaling",
       "policy_head",   "q_head",      "hl_gauss_bins",
       "value_min",     "value_max",   "hl_gauss_sigma_ratio",
       "ffn_zero_init", "chunk_steps", "zero_token_after_pad"};
   for (const auto& [key, value] : j.items()) {
     if (!kKeys.count(key)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("model config: unknown key '", key, "'"));
+      return KeyError(absl::StrCat("model.", key), "unknown key");
     }
   }
   ModelConfig c;
@@ -100,8 +108,8 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
     c.obs_width = j.value("obs_width", c.obs_width);
     c.num_actions = j.value("num_actions", c.num_actions);
     c.embed_dim = j.value("embed_dim", c.embed_dim);
-    c.num_heads = j.value("num_heads", c.num_heads);
-    c.num_blocks = j.value("num_blocks", c.num_blocks);
+    c.heads = j.value("heads", c.heads);
+    c.blocks = j.value("blocks", c.blocks);
     c.decay_scaling = j.value("decay_scaling", c.decay_scaling);
     c.policy_head = j.value("policy_head", c.policy_head);
     if (j.contains("q_head")) {
@@ -139,7 +147,7 @@ int QHeadOutputs(const ModelConfig& c) {
 
 int64_t ExpectedParameterCount(const ModelConfig& c) {
   const int64_t d = c.embed_dim, o = c.obs_width, a = c.num_actions;
-  const int64_t l = c.num_blocks, h = c.num_heads;
+  const int64_t l = c.blocks, h = c.heads;
   const int64_t aq = c.q_head == QHeadKind::kNone ? 0 : QHeadOutputs(c);
   // The closed form of docs/models.md, 'Network' (both heads present).
   int64_t total = (21 * l + 2) * d * d + d * (o + 2 * a + aq + 7) + 5 * l * d +

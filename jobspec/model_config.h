@@ -1,12 +1,12 @@
-// File: worker/model/model_config.h
+// File: jobspec/model_config.h
 //
 // ModelConfig: every shape and switch of the Sable / Oryx network
 // (docs/models.md, 'Network'), plus its JSON form (stored in checkpoints so a
 // checkpoint names the architecture it was trained with) and the closed-form
 // parameter count (docs/models.md, 'Network'). Plain data, no LibTorch; safe to
 // copy and share.
-#ifndef MTMARL_WORKER_MODEL_MODEL_CONFIG_H_
-#define MTMARL_WORKER_MODEL_MODEL_CONFIG_H_
+#ifndef MTMARL_JOBSPEC_MODEL_CONFIG_H_
+#define MTMARL_JOBSPEC_MODEL_CONFIG_H_
 
 #include <cstdint>
 #include <string>
@@ -31,11 +31,12 @@ struct ModelConfig {
   // and action count A (padded). Set from the FamilyLayout; no default.
   int obs_width = 0;
   int num_actions = 0;
-  // Network size. Paper: 512 / 4 / 1 (docs/sweep-file.md, 'Keys'); 64 is the
-  // small test model.
-  int embed_dim = 64;  // D; must be divisible by num_heads^2 (GroupNorm)
-  int num_heads = 4;   // H
-  int num_blocks = 1;  // L
+  // Network size, the sweep file's `model.embed_dim`, `model.heads` and
+  // `model.blocks` (docs/sweep-file.md, 'Keys'). Defaults: the paper's
+  // 512 / 4 / 1; tests and the CPU scale set a smaller embed_dim.
+  int embed_dim = 512;  // D; must be divisible by heads^2 (GroupNorm)
+  int heads = 4;        // H
+  int blocks = 1;       // L
   // Retention decay scaling s, kappa_h = s (1 - exp(l_h)) (docs/models.md,
   // 'Network'). Paper and Mava Sable: 0.8 (og-marl config: 0.5).
   double decay_scaling = 0.8;
@@ -65,10 +66,19 @@ struct ModelConfig {
   bool zero_token_after_pad = false;
 };
 
+// The checks on what a job (sweep cell, mttrain file) sets: sizes, the
+// GroupNorm divisibility, decay and HL-Gauss ranges. Errors are
+// jobspec::KeyError naming the key ("model.embed_dim"). Run at submit.
+absl::Status ValidateModelSettings(const ModelConfig& config);
+// ValidateModelSettings plus the widths that come from the family layout
+// (obs_width, num_actions > 0). Run before building a network.
 absl::Status ValidateModelConfig(const ModelConfig& config);
 nlohmann::json ModelConfigToJson(const ModelConfig& config);
-// Unknown keys are an error (so typos do not silently fall back to
-// defaults); missing keys keep their defaults.
+// The JSON keys are the field names (the sweep file's names). Unknown keys
+// are an error (so typos do not silently fall back to defaults); missing
+// keys keep their defaults. Checkpoints written before the names were
+// unified (num_heads, num_blocks) are read through
+// jobspec/legacy_keys.h.
 absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& json);
 
 // Q-head output width A_q: A*K (HL-Gauss), A (scalar), 0 (none).
@@ -81,4 +91,4 @@ int64_t ExpectedParameterCount(const ModelConfig& config);
 
 }  // namespace mtmarl::model
 
-#endif  // MTMARL_WORKER_MODEL_MODEL_CONFIG_H_
+#endif  // MTMARL_JOBSPEC_MODEL_CONFIG_H_

@@ -1,13 +1,14 @@
-// File: worker/algos/algo_config.h
+// File: jobspec/algo_config.h
 //
 // AlgoConfig: which offline MARL loss trains the Sable network and its
 // hyperparameters (docs/models.md, 'Losses'; docs/sweep-file.md, 'Keys'), with
 // the paper's defaults, plus the agent-permutation mode (docs/models.md,
 // 'Losses'). Plain data, no LibTorch.
-#ifndef MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
-#define MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
+#ifndef MTMARL_JOBSPEC_ALGO_CONFIG_H_
+#define MTMARL_JOBSPEC_ALGO_CONFIG_H_
 
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "nlohmann/json.hpp"
@@ -36,22 +37,29 @@ absl::StatusOr<PermutationMode> ParsePermutation(const std::string& name);
 
 struct AlgoConfig {
   AlgorithmKind kind = AlgorithmKind::kOryx;
-  double gamma = 0.99;  // discount
-  double tau = 0.005;   // Polyak rate of the target net, every update
-  double value_temperature = 1000;  // ICQ beta_v (Oryx)
-  double policy_temperature = 0.1;  // ICQ beta_p (Oryx)
-  double critic_coef = 1.0;         // c_Q (Oryx)
-  double cql_alpha = 10.0;          // CQL regulariser weight (paper)
+  double gamma = 0.99;       // discount
+  double tau = 0.005;        // Polyak rate of the target net, every update
+  double value_temp = 1000;  // ICQ beta_v (Oryx)
+  double policy_temp = 0.1;  // ICQ beta_p (Oryx)
+  double critic_coef = 1.0;  // c_Q (Oryx)
+  double cql_alpha = 10.0;   // CQL regulariser weight (paper)
   // CQL TD target: true = online argmax over legal actions, evaluated by the
   // target net (double Q, og-marl IQL+CQL); false = max over the target net.
   bool cql_double_q = true;
   PermutationMode permutation = PermutationMode::kAllSlots;
 };
 
+// JSON keys: "algorithm" (the name) and the field names, which are the
+// sweep file's `train.*` names (gamma, tau, value_temp, ...). A sweep cell
+// writes the hyperparameters under `train`; jobspec/train_config.h splits
+// that section between this struct and TrainConfig.
 nlohmann::json AlgoConfigToJson(const AlgoConfig& config);
-// Missing keys keep defaults; unknown keys and bad values are errors.
+// Missing keys keep defaults; unknown keys and bad values are errors
+// (jobspec::KeyError, paths "train.<key>", "algorithm").
 absl::StatusOr<AlgoConfig> AlgoConfigFromJson(const nlohmann::json& json);
+// The hyperparameter keys (the JSON keys other than "algorithm").
+const std::vector<std::string>& AlgoConfigKeys();
 
 }  // namespace mtmarl::algos
 
-#endif  // MTMARL_WORKER_ALGOS_ALGO_CONFIG_H_
+#endif  // MTMARL_JOBSPEC_ALGO_CONFIG_H_
