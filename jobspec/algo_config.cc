@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "jobspec/key_error.h"
 
 namespace mtmarl::algos {
@@ -80,13 +81,8 @@ absl::StatusOr<AlgoConfig> AlgoConfigFromJson(const nlohmann::json& j) {
   if (!j.is_object()) {
     return absl::InvalidArgumentError("algorithm config must be an object");
   }
-  const std::vector<std::string>& keys = AlgoConfigKeys();
-  for (const auto& [key, value] : j.items()) {
-    if (key != "algorithm" &&
-        std::find(keys.begin(), keys.end(), key) == keys.end()) {
-      return KeyError(absl::StrCat("train.", key), "unknown key");
-    }
-  }
+  RETURN_IF_ERROR(
+      jobspec::CheckKnownKeys(j, "train", AlgoConfigKeys(), {"algorithm"}));
   AlgoConfig c;
   std::string at = "algorithm";
   try {

@@ -1,12 +1,14 @@
 #include "jobspec/model_config.h"
 
-#include <set>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/status_macros.h"
 #include "jobspec/key_error.h"
 
 namespace mtmarl::model {
 
+using jobspec::CheckKnownKeys;
 using jobspec::KeyError;
 
 const char* QHeadKindName(QHeadKind kind) {
@@ -92,17 +94,13 @@ absl::StatusOr<ModelConfig> ModelConfigFromJson(const nlohmann::json& j) {
   if (!j.is_object()) {
     return absl::InvalidArgumentError("model config must be a JSON object");
   }
-  static const std::set<std::string> kKeys = {
+  static const std::vector<std::string> kKeys = {
       "obs_width",     "num_actions", "embed_dim",
       "heads",         "blocks",      "decay_scaling",
       "policy_head",   "q_head",      "hl_gauss_bins",
       "value_min",     "value_max",   "hl_gauss_sigma_ratio",
       "ffn_zero_init", "chunk_steps", "zero_token_after_pad"};
-  for (const auto& [key, value] : j.items()) {
-    if (!kKeys.count(key)) {
-      return KeyError(absl::StrCat("model.", key), "unknown key");
-    }
-  }
+  RETURN_IF_ERROR(CheckKnownKeys(j, "model", kKeys));
   ModelConfig c;
   try {
     c.obs_width = j.value("obs_width", c.obs_width);

@@ -24,18 +24,11 @@ bool Contains(const std::vector<std::string>& keys, const std::string& key) {
 
 // Keys of a sweep cell that belong to other jobs (collect, eval) or to the
 // payload's bookkeeping; a train job reads none of them.
-const std::set<std::string>& OtherJobKeys() {
-  static const std::set<std::string> keys = {
+const std::vector<std::string>& OtherJobKeys() {
+  static const std::vector<std::string> keys = {
       "test_tasks", "collect",  "extra", "schema",    "kind",   "cell_id",
       "job_id",     "datasets", "eval",  "resources", "retries"};
   return keys;
-}
-
-absl::Status CheckSection(const json& j, const std::string& section) {
-  if (!j.is_object()) {
-    return KeyError(section, "must be a mapping of keys to values");
-  }
-  return absl::OkStatus();
 }
 
 }  // namespace
@@ -78,15 +71,7 @@ nlohmann::json TrainConfigToJson(const TrainConfig& c) {
 }
 
 absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
-  RETURN_IF_ERROR(CheckSection(j, "train"));
-  for (const auto& [key, value] : j.items()) {
-    if (!Contains(TrainConfigKeys(), key)) {
-      return KeyError(
-          absl::StrCat("train.", key),
-          absl::StrCat("unknown key (known: ",
-                       absl::StrJoin(TrainConfigKeys(), ", "), ")"));
-    }
-  }
+  RETURN_IF_ERROR(jobspec::CheckKnownKeys(j, "train", TrainConfigKeys()));
   TrainConfig c;
   std::string at = "train";
   try {
@@ -143,17 +128,10 @@ absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
 }
 
 absl::Status ApplyAblations(const nlohmann::json& j, TrainJobConfig& c) {
-  RETURN_IF_ERROR(CheckSection(j, "ablations"));
   static const std::vector<std::string> kKeys = {
       "hl_gauss", "shuffle_agents",      "balanced_batching",   "task_sampling",
       "agent_id", "obs_standardisation", "zero_token_after_pad"};
-  for (const auto& [key, value] : j.items()) {
-    if (!Contains(kKeys, key)) {
-      return KeyError(absl::StrCat("ablations.", key),
-                      absl::StrCat("unknown key (known: ",
-                                   absl::StrJoin(kKeys, ", "), ")"));
-    }
-  }
+  RETURN_IF_ERROR(jobspec::CheckKnownKeys(j, "ablations", kKeys));
   Ablations a;
   std::string at = "ablations";
   try {
@@ -209,19 +187,11 @@ absl::Status ApplyAblations(const nlohmann::json& j, TrainJobConfig& c) {
 
 absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j,
                                                       bool for_submit) {
-  if (!j.is_object()) {
-    return absl::InvalidArgumentError("job config must be a mapping");
-  }
   static const std::vector<std::string> kKeys = {
       "env",          "train_tasks", "algorithm",        "seed",
       "model",        "train",       "ablations",        "dataset",
       "dataset_dirs", "out_dir",     "reference_returns"};
-  for (const auto& [key, value] : j.items()) {
-    if (!Contains(kKeys, key) && !OtherJobKeys().count(key)) {
-      return KeyError(key, absl::StrCat("unknown key (known: ",
-                                        absl::StrJoin(kKeys, ", "), ")"));
-    }
-  }
+  RETURN_IF_ERROR(jobspec::CheckKnownKeys(j, "", kKeys, OtherJobKeys()));
   TrainJobConfig c;
   std::string at = "env";
   json algo = json::object();
@@ -249,15 +219,9 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j,
     at = "dataset";
     if (j.contains("dataset")) {
       const json& d = j.at("dataset");
-      RETURN_IF_ERROR(CheckSection(d, "dataset"));
-      for (const auto& [key, value] : d.items()) {
-        // rollouts sizes the collect jobs; the train job reads the rest.
-        if (key != "quality" && key != "max_rollouts" && key != "rollouts") {
-          return KeyError(absl::StrCat("dataset.", key),
-                          "unknown key (known: rollouts, quality, "
-                          "max_rollouts)");
-        }
-      }
+      // rollouts sizes the collect jobs; the train job reads the rest.
+      RETURN_IF_ERROR(jobspec::CheckKnownKeys(
+          d, "dataset", {"rollouts", "quality", "max_rollouts"}));
       at = "dataset.quality";
       c.quality = d.value("quality", c.quality);
       at = "dataset.max_rollouts";
@@ -268,7 +232,8 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j,
     at = "algorithm";
     if (j.contains("algorithm")) algo["algorithm"] = j.at("algorithm");
     if (j.contains("train")) {
-      RETURN_IF_ERROR(CheckSection(j.at("train"), "train"));
+      RETURN_IF_ERROR(jobspec::CheckKnownKeys(
+          j.at("train"), "train", TrainConfigKeys(), algos::AlgoConfigKeys()));
       for (const auto& [key, value] : j.at("train").items()) {
         (Contains(algos::AlgoConfigKeys(), key) ? algo : train)[key] = value;
       }
