@@ -27,6 +27,8 @@ PACKAGES=(
   slurmctld slurmd slurm-client munge
   # Fuzzing (tests/reliability/fuzz/run.sh): clang with libFuzzer + sanitizer runtimes
   clang libclang-rt-14-dev
+  # Flashbax vault import/export (worker/data/vault/): gzip and blosc (lz4) zarr chunks
+  zlib1g-dev libblosc-dev
 )
 
 SUDO=""

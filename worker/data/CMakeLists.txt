@@ -3,6 +3,11 @@
 find_package(zstd REQUIRED)
 find_package(OpenSSL REQUIRED COMPONENTS Crypto)
 find_package(CLI11 REQUIRED)
+# Flashbax vault codecs (worker/data/vault/): gzip chunks (zlib1g-dev) and
+# blosc chunks (libblosc-dev, which links lz4 itself).
+find_package(ZLIB REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(BLOSC REQUIRED IMPORTED_TARGET blosc)
 
 # Storage layer and statistics (no env dependency).
 mtmarl_cc_library(NAME mtmarl_data_store
@@ -12,6 +17,16 @@ mtmarl_cc_library(NAME mtmarl_data_store
        nlohmann_json::nlohmann_json)
 
 mtmarl_cc_test(NAME data_store_test SRCS store_test.cc DEPS mtmarl_data_store LABELS unit)
+
+# Flashbax vault format: OCDBT key-value database + zarr v2 chunks (no env
+# dependency; the fuzz target links only this).
+mtmarl_cc_library(NAME mtmarl_vault_format
+  SRCS vault/ocdbt.cc vault/zarr_v2.cc
+  HDRS vault/ocdbt.h vault/zarr_v2.h
+  DEPS mtmarl_common absl::strings absl::str_format zstd::libzstd_shared ZLIB::ZLIB
+       PkgConfig::BLOSC nlohmann_json::nlohmann_json)
+mtmarl_cc_test(NAME vault_format_test SRCS vault/format_test.cc DEPS mtmarl_vault_format
+  LABELS unit)
 
 # Collection and the sampler need the envs (tasks, experts, FamilyLayout).
 if(TARGET mtmarl_envs)
