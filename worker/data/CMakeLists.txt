@@ -35,7 +35,14 @@ if(TARGET mtmarl_envs)
     HDRS collect.h sampler.h
     DEPS mtmarl_data_store mtmarl_envs mtmarl_provenance Threads::Threads)
 
-  mtmarl_cc_binary(NAME mtdata SRCS mtdata_main.cc DEPS mtmarl_data CLI11::CLI11)
+  # Vault import / export (mtdata import-vault, export-vault).
+  mtmarl_cc_library(NAME mtmarl_vault
+    SRCS vault/vault.cc
+    HDRS vault/vault.h
+    DEPS mtmarl_vault_format mtmarl_data)
+
+  mtmarl_cc_binary(NAME mtdata SRCS mtdata_main.cc DEPS mtmarl_data mtmarl_vault CLI11::CLI11)
+  mtmarl_cc_test(NAME vault_test SRCS vault/vault_test.cc DEPS mtmarl_vault LABELS unit)
 
   mtmarl_cc_test(NAME data_collect_test SRCS collect_test.cc DEPS mtmarl_data LABELS unit)
   mtmarl_cc_test(NAME data_sampler_test SRCS sampler_test.cc DEPS mtmarl_data LABELS unit)

@@ -11,6 +11,12 @@
 //   mtdata sample DIR... [--batch-size 480] [--seq-len 20] [--quality
 //   all|low|high]
 //                        [--max-rollouts L] [--seed S] [--batches 1]
+//   mtdata import-vault PATH --env E --task T --out DIR [--compressor
+//   zstd|none]
+//                       [--level 3] [--reference-episodes 320] [--threads 1]
+//                       [--allow-missing-chunks]
+//   mtdata export-vault DIR --out VAULT_UID_DIR [--numbered-manifest]
+//                       [--uncompressed-nodes]
 //
 // Exit status: 0 on success, 1 on a runtime error (message on stderr), 2 on
 // bad usage.
@@ -26,6 +32,7 @@
 #include "worker/data/dataset.h"
 #include "worker/data/sampler.h"
 #include "worker/data/stats.h"
+#include "worker/data/vault/vault.h"
 
 namespace {
 
@@ -107,7 +114,78 @@ int main(int argc, char** argv) {
   p->add_option("--seed", sampler.seed, "seed")->capture_default_str();
   p->add_option("--batches", batches, "batches to draw")->capture_default_str();
 
+  // Flashbax vaults (docs/datasets.md, "Flashbax vaults").
+  mtmarl::data::vault::ImportVaultConfig import;
+  std::string import_compressor = "zstd";
+  CLI::App* iv = app.add_subcommand(
+      "import-vault", "import a Flashbax vault (OG-MARL / Oryx) as a dataset");
+  iv->add_option("path", import.vault_dir,
+                 "the vault's uid folder (holding metadata.json)")
+      ->required();
+  iv->add_option("--env", import.env, "env family, e.g. lbf")->required();
+  iv->add_option("--task", import.task, "task of the env, e.g. 8x8-2p-2f")
+      ->required();
+  iv->add_option("--out", import.out_dir, "dataset directory to create")
+      ->required();
+  iv->add_option("--compressor", import_compressor, "zstd | none")
+      ->capture_default_str();
+  iv->add_option("--level", import.compression_level, "zstd level")
+      ->capture_default_str();
+  iv->add_option("--reference-episodes", import.reference_episodes,
+                 "expert episodes for the reference return when the vault "
+                 "carries none (0 = none)")
+      ->capture_default_str();
+  iv->add_option("--threads", import.threads,
+                 "threads for the reference episodes")
+      ->capture_default_str();
+  iv->add_flag("--allow-missing-chunks", import.allow_missing_chunks,
+               "read a missing chunk as the fill value instead of DATA_LOSS");
+
+  mtmarl::data::vault::ExportVaultConfig export_cfg;
+  bool uncompressed_nodes = false;
+  CLI::App* ev = app.add_subcommand(
+      "export-vault", "write a dataset as a Flashbax vault (version 1.2)");
+  ev->add_option("dir", export_cfg.dataset_dir, "dataset directory")
+      ->required();
+  ev->add_option("--out", export_cfg.out_dir,
+                 "the vault's uid folder to create, e.g. "
+                 "vaults/lbf/8x8-2p-2f.vlt/Mixed")
+      ->required();
+  ev->add_flag("--numbered-manifest", export_cfg.numbered_manifest,
+               "OCDBT numbered manifest (manifest.<16 hex>) instead of one "
+               "manifest.ocdbt");
+  ev->add_flag("--uncompressed-nodes", uncompressed_nodes,
+               "B+tree nodes without zstd");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (iv->parsed()) {
+    auto comp = ParseCompressor(import_compressor);
+    if (!comp.ok()) return Fail(comp.status());
+    import.compressor = *comp;
+    auto s = mtmarl::data::vault::ImportVault(import);
+    if (!s.ok()) return Fail(s.status());
+    const DatasetManifest& m = s->manifest;
+    std::printf(
+        "wrote %s: task %s from vault version %g, %lld episodes, %lld "
+        "timesteps (%lld of %lld vault steps dropped: unfinished episodes), "
+        "%d rollout(s), manifest sha256 %s\n",
+        s->out_dir.c_str(), m.task.c_str(), s->vault_version,
+        static_cast<long long>(m.episodes), static_cast<long long>(m.timesteps),
+        static_cast<long long>(s->dropped_rows),
+        static_cast<long long>(s->vault_rows), m.rollouts,
+        s->manifest_sha256.c_str());
+    return 0;
+  }
+  if (ev->parsed()) {
+    export_cfg.zstd_nodes = !uncompressed_nodes;
+    absl::Status st = mtmarl::data::vault::ExportVault(export_cfg);
+    if (!st.ok()) return Fail(st);
+    std::printf("wrote %s: Flashbax vault version %.1f\n",
+                export_cfg.out_dir.c_str(),
+                mtmarl::data::vault::kExportVaultVersion);
+    return 0;
+  }
 
   if (c->parsed()) {
     auto comp = ParseCompressor(compressor);

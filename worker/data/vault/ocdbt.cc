@@ -828,30 +828,57 @@ absl::StatusOr<std::unique_ptr<OcdbtWriter>> OcdbtWriter::Create(
   auto w = std::unique_ptr<OcdbtWriter>(new OcdbtWriter());
   w->root_ = root;
   w->options_ = options;
-  w->file_ = DataFileId{"", "d/" + RandomHex(16)};
-  const std::string path = root + "/" + w->file_.path();
-  w->out_ = std::fopen(path.c_str(), "wb");
-  if (w->out_ == nullptr) {
-    return absl::InternalError(
-        absl::StrCat("cannot create ", path, ": ", std::strerror(errno)));
-  }
+  w->values_.id = DataFileId{"", "d/" + RandomHex(16)};
+  w->nodes_.id = DataFileId{"", "d/" + RandomHex(16)};
+  RETURN_IF_ERROR(w->Open(w->values_));
+  RETURN_IF_ERROR(w->Open(w->nodes_));
   return w;
 }
 
 OcdbtWriter::~OcdbtWriter() {
-  if (out_ != nullptr) std::fclose(out_);
+  for (File* f : {&values_, &nodes_})
+    if (f->out != nullptr) std::fclose(f->out);
 }
 
-absl::StatusOr<Location> OcdbtWriter::Append(absl::string_view bytes) {
-  if (out_ == nullptr) return absl::FailedPreconditionError("writer finished");
+absl::Status OcdbtWriter::Open(File& file) {
+  const std::string path = root_ + "/" + file.id.path();
+  file.out = std::fopen(path.c_str(), "wb");
+  if (file.out == nullptr) {
+    return absl::InternalError(
+        absl::StrCat("cannot create ", path, ": ", std::strerror(errno)));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status OcdbtWriter::Close(File& file) {
+  std::FILE* out = file.out;
+  file.out = nullptr;
+  if (std::fflush(out) != 0 || ::fsync(::fileno(out)) != 0) {
+    std::fclose(out);
+    return absl::InternalError(absl::StrCat("cannot flush ", root_, "/",
+                                            file.id.path(), ": ",
+                                            std::strerror(errno)));
+  }
+  if (std::fclose(out) != 0) {
+    return absl::InternalError(
+        absl::StrCat("cannot close ", root_, "/", file.id.path()));
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<Location> OcdbtWriter::Append(File& file,
+                                             absl::string_view bytes) {
+  if (file.out == nullptr) {
+    return absl::FailedPreconditionError("writer finished");
+  }
   if (!bytes.empty() &&
-      std::fwrite(bytes.data(), 1, bytes.size(), out_) != bytes.size()) {
+      std::fwrite(bytes.data(), 1, bytes.size(), file.out) != bytes.size()) {
     return absl::InternalError(absl::StrCat("write to ", root_, "/",
-                                            file_.path(),
+                                            file.id.path(),
                                             " failed: ", std::strerror(errno)));
   }
-  Location at{file_, size_, bytes.size()};
-  size_ += bytes.size();
+  Location at{file.id, file.size, bytes.size()};
+  file.size += bytes.size();
   return at;
 }
 
@@ -865,7 +892,7 @@ absl::Status OcdbtWriter::Put(const std::string& key, absl::string_view value) {
   ValueRef v;
   if (value.size() > options_.max_inline_value_bytes) {
     v.is_inline = false;
-    ASSIGN_OR_RETURN(v.location, Append(value));
+    ASSIGN_OR_RETURN(v.location, Append(values_, value));
   } else {
     v.inline_value.assign(value.data(), value.size());
   }
@@ -885,7 +912,7 @@ absl::Status OcdbtWriter::Finish() {
   NodeStatistics leaf_stats;
   auto flush_leaf = [&]() -> absl::Status {
     const std::string enc = EncodeBtreeNode(leaf, options_.zstd_nodes);
-    ASSIGN_OR_RETURN(Location at, Append(enc));
+    ASSIGN_OR_RETURN(Location at, Append(nodes_, enc));
     leaf_stats.num_tree_bytes = enc.size();
     BtreeNode::Child c;
     c.key = leaf.leaves.front().key;
@@ -916,7 +943,7 @@ absl::Status OcdbtWriter::Finish() {
     version.stats = root.children[0].stats;
   } else {
     const std::string enc = EncodeBtreeNode(root, options_.zstd_nodes);
-    ASSIGN_OR_RETURN(version.root, Append(enc));
+    ASSIGN_OR_RETURN(version.root, Append(nodes_, enc));
     version.root_height = 1;
     version.stats = total;
     version.stats.num_tree_bytes += enc.size();
@@ -925,13 +952,8 @@ absl::Status OcdbtWriter::Finish() {
       std::chrono::duration_cast<std::chrono::nanoseconds>(
           std::chrono::system_clock::now().time_since_epoch())
           .count());
-  if (std::fflush(out_) != 0 || ::fsync(::fileno(out_)) != 0 ||
-      std::fclose(out_) != 0) {
-    out_ = nullptr;
-    return absl::InternalError(absl::StrCat(
-        "cannot flush ", root_, "/", file_.path(), ": ", std::strerror(errno)));
-  }
-  out_ = nullptr;
+  RETURN_IF_ERROR(Close(values_));
+  RETURN_IF_ERROR(Close(nodes_));
 
   OcdbtManifest m;
   const std::string uuid = RandomHex(16);

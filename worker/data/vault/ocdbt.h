@@ -215,7 +215,8 @@ class OcdbtReader {
 // Writes a new database: values larger than `max_inline_value_bytes` go to
 // one data file `d/<32 hex>` as they are added; Finish writes the B+tree
 // (leaves of at most `max_leaf_entries` keys under one interior root when
-// there are more) and the manifest. Not thread-safe.
+// there are more) to a second data file, then the manifest. Not
+// thread-safe.
 class OcdbtWriter {
  public:
   struct Options {
@@ -234,13 +235,18 @@ class OcdbtWriter {
 
  private:
   OcdbtWriter() = default;
-  absl::StatusOr<Location> Append(absl::string_view bytes);
+  struct File {
+    DataFileId id;
+    std::FILE* out = nullptr;
+    uint64_t size = 0;
+  };
+  absl::StatusOr<Location> Append(File& file, absl::string_view bytes);
+  absl::Status Open(File& file);
+  absl::Status Close(File& file);
 
   std::string root_;
   Options options_;
-  DataFileId file_;
-  std::FILE* out_ = nullptr;
-  uint64_t size_ = 0;
+  File values_, nodes_;
   std::map<std::string, ValueRef> entries_;
 };
 
