@@ -4,10 +4,11 @@
 #  - normal builds: each target replays its seed corpus plus deterministic
 #    mutations as a CTest test, so every test run exercises them.
 set(FUZZ_CORPUS ${CMAKE_CURRENT_SOURCE_DIR}/corpus)
-set(FUZZ_TARGETS sweep scenario zarr)
+set(FUZZ_TARGETS sweep scenario zarr vault)
 set(FUZZ_DEPS_sweep mtmarl_sweep)
 set(FUZZ_DEPS_scenario mtmarl_envs)
 set(FUZZ_DEPS_zarr mtmarl_data)
+set(FUZZ_DEPS_vault mtmarl_vault_format)
 foreach(t ${FUZZ_TARGETS})
   if(NOT TARGET ${FUZZ_DEPS_${t}})
     continue()
