@@ -21,7 +21,7 @@ mtmarl_cc_test(NAME data_store_test SRCS store_test.cc DEPS mtmarl_data_store LA
 # Flashbax vault format: OCDBT key-value database + zarr v2 chunks (no env
 # dependency; the fuzz target links only this).
 mtmarl_cc_library(NAME mtmarl_vault_format
-  SRCS vault/ocdbt.cc vault/zarr_v2.cc
+  SRCS vault/ocdbt.cc vault/ocdbt_store.cc vault/zarr_v2.cc
   HDRS vault/ocdbt.h vault/zarr_v2.h
   DEPS mtmarl_common absl::strings absl::str_format zstd::libzstd_shared ZLIB::ZLIB
        PkgConfig::BLOSC nlohmann_json::nlohmann_json)

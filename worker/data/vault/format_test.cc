@@ -108,7 +108,8 @@ TEST(ByteCursorTest, VarintsAreLeb128AndBounded) {
   ASSERT_OK(in.Varint(&v));
   EXPECT_EQ(v, 200u);
   EXPECT_THAT(in.Varint(&v), StatusIs(absl::StatusCode::kDataLoss));
-  const std::string too_long = std::string(10, '\xff') + "\x01";
+  // Nine continuation bytes, then a tenth byte carrying bits above 2^64.
+  const std::string too_long = std::string(9, '\xff') + "\x02";
   ByteCursor over(too_long, "over");
   EXPECT_THAT(over.Varint(&v), StatusIs(absl::StatusCode::kDataLoss));
   const std::string big = Varints({65536});

@@ -122,6 +122,10 @@ TEST_P(RoundTripTest, ImportOfExportEqualsTheDataset) {
   EXPECT_EQ(actions.shape[1], kTimeAxisMaxLength);
   EXPECT_EQ(actions.compressor.id, ZarrCompressor::Id::kGzip);
 
+  if (GetParam().numbered) {
+    // An older generation's manifest must be ignored: the newest one rules.
+    ASSERT_OK(WriteFileAtomic(e.out_dir + "/manifest.0000000000000000", "old"));
+  }
   ImportVaultConfig c = Import(e.out_dir, "d", "imported");
   ASSERT_OK_AND_ASSIGN(ImportSummary s, ImportVault(c));
   EXPECT_EQ(s.dropped_rows, 0);
@@ -146,7 +150,12 @@ TEST_P(RoundTripTest, ImportOfExportEqualsTheDataset) {
 
 INSTANTIATE_TEST_SUITE_P(Layouts, RoundTripTest,
                          ::testing::Values(RoundTripCase{true, false, 4096},
-                                           RoundTripCase{false, true, 3}));
+                                           RoundTripCase{false, true, 3}),
+                         [](const auto& info) {
+                           return std::string(info.param.zstd_nodes
+                                                  ? "ZstdSingle"
+                                                  : "RawNumberedTwoLevel");
+                         });
 
 // ------------------------------------------------------------ OG-MARL style
 
@@ -333,7 +342,11 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(OgCase{0.1, ZarrCompressor::Id::kBlosc, 0, false},
                       OgCase{1.0, ZarrCompressor::Id::kBlosc, 1, true},
                       OgCase{1.1, ZarrCompressor::Id::kGzip, 0, false},
-                      OgCase{1.2, ZarrCompressor::Id::kGzip, 1, false}));
+                      OgCase{1.2, ZarrCompressor::Id::kGzip, 1, false}),
+    [](const auto& info) {
+      const double v = info.param.version;
+      return v == 0.1 ? "v0_1" : v == 1.0 ? "v1_0" : v == 1.1 ? "v1_1" : "v1_2";
+    });
 
 TEST_F(VaultTest, ShapeMismatchIsRefusedWithBothShapes) {
   const int O = testing::ToyTasks().at("toy/a").spec.obs_dim;
