@@ -43,6 +43,8 @@ if(TARGET mtmarl_envs)
 
   mtmarl_cc_binary(NAME mtdata SRCS mtdata_main.cc DEPS mtmarl_data mtmarl_vault CLI11::CLI11)
   mtmarl_cc_test(NAME vault_test SRCS vault/vault_test.cc DEPS mtmarl_vault LABELS unit)
+  mtmarl_cc_test(NAME vault_cli_test SRCS vault/cli_vault_test.cc DEPS mtmarl_common
+    LABELS integration NEEDS mtdata)
 
   mtmarl_cc_test(NAME data_collect_test SRCS collect_test.cc DEPS mtmarl_data LABELS unit)
   mtmarl_cc_test(NAME data_sampler_test SRCS sampler_test.cc DEPS mtmarl_data LABELS unit)
