@@ -1,7 +1,9 @@
 #include "envs/core/json_util.h"
 
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
@@ -11,15 +13,8 @@ namespace {
 
 using nlohmann::json;
 
-absl::Status FieldError(const std::string& path, const std::string& expected,
-                        const json& got) {
-  return absl::InvalidArgumentError(absl::StrCat(
-      "field '", path, "': expected ", expected, ", got ", Describe(got)));
-}
-
 absl::Status Missing(const std::string& path, const std::string& expected) {
-  return absl::InvalidArgumentError(
-      absl::StrCat("field '", path, "': missing (expected ", expected, ")"));
+  return MissingField(path, expected);
 }
 
 absl::Status NotObject(const std::string& where, const json& obj) {
@@ -43,15 +38,36 @@ std::string IntRange(int64_t lo, int64_t hi) {
 }
 
 std::string RealRange(double lo, double hi) {
+  // Shortest form: 45, 0.5, 1e+09 (ostream's default precision).
   auto fmt = [](double v) -> std::string {
     if (std::isinf(v)) return v < 0 ? "-inf" : "inf";
-    json j = v;
-    return j.dump();
+    std::ostringstream os;
+    os << v;
+    return os.str();
   };
   return absl::StrCat("number in [", fmt(lo), ", ", fmt(hi), "]");
 }
 
 }  // namespace
+
+absl::Status FieldError(const std::string& path, const std::string& expected,
+                        const json& got) {
+  return absl::InvalidArgumentError(absl::StrCat(
+      "field '", path, "': expected ", expected, ", got ", Describe(got)));
+}
+
+absl::Status FieldErrorText(const std::string& path,
+                            const std::string& expected,
+                            const std::string& got_text) {
+  return absl::InvalidArgumentError(absl::StrCat(
+      "field '", path, "': expected ", expected, ", got ", got_text));
+}
+
+absl::Status MissingField(const std::string& path,
+                          const std::string& expected) {
+  return absl::InvalidArgumentError(
+      absl::StrCat("field '", path, "': missing (expected ", expected, ")"));
+}
 
 std::string FieldPath(const std::string& where, const std::string& key) {
   return where.empty() ? key : absl::StrCat(where, ".", key);
@@ -265,6 +281,54 @@ absl::Status OptString(const json& obj, const std::string& where,
   if (absl::Status s = Find(obj, where, key, &v); !s.ok()) return s;
   if (v == nullptr) return absl::OkStatus();
   return GetString(obj, where, key, out);
+}
+
+absl::Status OptFloat(const json& obj, const std::string& where,
+                      const char* key, double lo, double hi, float* out) {
+  double d = 0;
+  const json* v = nullptr;
+  if (absl::Status s = Find(obj, where, key, &v); !s.ok()) return s;
+  if (v == nullptr) return absl::OkStatus();
+  if (absl::Status s = AsDouble(*v, FieldPath(where, key), lo, hi, &d); !s.ok())
+    return s;
+  *out = static_cast<float>(d);
+  return absl::OkStatus();
+}
+
+namespace {
+absl::Status ReadVec2(const json& obj, const std::string& where,
+                      const char* key, double lo, double hi, bool required,
+                      float* x, float* y) {
+  const json* v = nullptr;
+  if (absl::Status s = Find(obj, where, key, &v); !s.ok()) return s;
+  const std::string path = FieldPath(where, key);
+  const std::string expected = absl::StrCat(
+      "array of 2 numbers in ", RealRange(lo, hi).substr(strlen("number in ")));
+  if (v == nullptr)
+    return required ? Missing(path, expected) : absl::OkStatus();
+  if (!v->is_array() || v->size() != 2 || !(*v)[0].is_number() ||
+      !(*v)[1].is_number()) {
+    return FieldError(path, expected, *v);
+  }
+  const double a = (*v)[0].get<double>(), b = (*v)[1].get<double>();
+  if (!(a >= lo && a <= hi && b >= lo && b <= hi)) {
+    // The pair itself is short and more telling than "array of 2 elements".
+    return FieldErrorText(path, expected, v->dump());
+  }
+  *x = static_cast<float>(a);
+  *y = static_cast<float>(b);
+  return absl::OkStatus();
+}
+}  // namespace
+
+absl::Status GetVec2(const json& obj, const std::string& where, const char* key,
+                     double lo, double hi, float* x, float* y) {
+  return ReadVec2(obj, where, key, lo, hi, true, x, y);
+}
+
+absl::Status OptVec2(const json& obj, const std::string& where, const char* key,
+                     double lo, double hi, float* x, float* y) {
+  return ReadVec2(obj, where, key, lo, hi, false, x, y);
 }
 
 absl::StatusOr<json> Parse(const std::string& text, const std::string& what) {

@@ -80,6 +80,28 @@ absl::Status OptBool(const nlohmann::json& obj, const std::string& where,
 absl::Status OptString(const nlohmann::json& obj, const std::string& where,
                        const char* key, std::string* out);
 
+absl::Status OptFloat(const nlohmann::json& obj, const std::string& where,
+                      const char* key, double lo, double hi, float* out);
+
+// A pair [x, y] of numbers, each in [lo, hi] ("array of 2 numbers in
+// [lo, hi]").
+absl::Status GetVec2(const nlohmann::json& obj, const std::string& where,
+                     const char* key, double lo, double hi, float* x, float* y);
+absl::Status OptVec2(const nlohmann::json& obj, const std::string& where,
+                     const char* key, double lo, double hi, float* x, float* y);
+
+// The two message shapes, for a family's own checks:
+//   field '<path>': expected <expected>, got <Describe(got)>
+//   field '<path>': missing (expected <expected>)
+absl::Status FieldError(const std::string& path, const std::string& expected,
+                        const nlohmann::json& got);
+absl::Status MissingField(const std::string& path, const std::string& expected);
+// As FieldError, with the offending value already rendered (e.g. a short
+// array in full: "[5,3]" reads better than "array of 2 elements").
+absl::Status FieldErrorText(const std::string& path,
+                            const std::string& expected,
+                            const std::string& got_text);
+
 // Element readers for arrays of scalars: value `v` at path `where`.
 absl::Status AsInt(const nlohmann::json& v, const std::string& where,
                    int64_t lo, int64_t hi, int* out);

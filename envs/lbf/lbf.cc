@@ -85,25 +85,29 @@ absl::Status CheckLbfGenerator(const LbfConfig& c) {
 }
 
 json LbfConfigToJson(const LbfConfig& c) {
-  return json{{"grid_size", c.grid_size},
-              {"num_agents", c.num_agents},
-              {"num_food", c.num_food},
-              {"fov", c.fov},
-              {"max_agent_level", c.max_agent_level},
-              {"force_coop", c.force_coop},
-              {"time_limit", c.time_limit},
-              {"normalize_reward", c.normalize_reward},
-              {"penalty", c.penalty}};
+  json j{{"grid_size", c.grid_size},
+         {"num_agents", c.num_agents},
+         {"num_food", c.num_food},
+         {"fov", c.fov},
+         {"max_agent_level", c.max_agent_level},
+         {"force_coop", c.force_coop},
+         {"time_limit", c.time_limit},
+         {"normalize_reward", c.normalize_reward},
+         {"penalty", c.penalty}};
+  // Written only when on, so the paper tasks' config JSON is unchanged.
+  if (c.grid_observation) j["grid_observation"] = true;
+  return j;
 }
 
 absl::StatusOr<LbfConfig> LbfConfigFromJson(const json& j,
                                             const std::string& where) {
   namespace ju = json_util;
   LbfConfig c;
-  RETURN_IF_ERROR(ju::CheckKeys(
-      j, where,
-      {"grid_size", "num_agents", "num_food", "fov", "max_agent_level",
-       "force_coop", "time_limit", "normalize_reward", "penalty"}));
+  RETURN_IF_ERROR(
+      ju::CheckKeys(j, where,
+                    {"grid_size", "num_agents", "num_food", "fov",
+                     "max_agent_level", "force_coop", "time_limit",
+                     "normalize_reward", "penalty", "grid_observation"}));
   RETURN_IF_ERROR(ju::OptInt(j, where, "grid_size", 1, kMaxSide, &c.grid_size));
   RETURN_IF_ERROR(
       ju::OptInt(j, where, "num_agents", 1, kMaxEntities, &c.num_agents));
@@ -118,11 +122,25 @@ absl::StatusOr<LbfConfig> LbfConfigFromJson(const json& j,
   RETURN_IF_ERROR(
       ju::OptBool(j, where, "normalize_reward", &c.normalize_reward));
   RETURN_IF_ERROR(ju::OptDouble(j, where, "penalty", 0.0, 1e9, &c.penalty));
+  RETURN_IF_ERROR(
+      ju::OptBool(j, where, "grid_observation", &c.grid_observation));
   RETURN_IF_ERROR(ValidateLbfConfig(c));
   return c;
 }
 
+namespace {
+// Side of the grid observation's square view.
+int ViewSide(const LbfConfig& c) { return 2 * c.fov + 1; }
+}  // namespace
+
 std::vector<ObsBlock> LbfEnv::Blocks(const LbfConfig& c) {
+  if (c.grid_observation) {
+    // Pad: a view lying wholly outside the grid (levels -1, no access).
+    const int s2 = ViewSide(c) * ViewSide(c);
+    std::vector<float> pad(3 * s2, -1.f);
+    std::fill(pad.begin() + 2 * s2, pad.end(), 0.f);
+    return {ObsBlock{"grid", 1, 3 * s2, std::move(pad)}};
+  }
   const std::vector<float> pad = {-1.f, -1.f, 0.f};
   return {ObsBlock{"food", c.num_food, 3, pad}, ObsBlock{"self", 1, 3, pad},
           ObsBlock{"agents", c.num_agents - 1, 3, pad}};
@@ -132,7 +150,8 @@ EnvSpec LbfEnv::MakeSpec(const LbfConfig& c) {
   EnvSpec spec;
   spec.family = "lbf";
   spec.num_agents = c.num_agents;
-  spec.obs_dim = 3 * (c.num_food + c.num_agents);
+  spec.obs_dim = c.grid_observation ? 3 * ViewSide(c) * ViewSide(c)
+                                    : 3 * (c.num_food + c.num_agents);
   spec.num_actions = kLbfNumActions;
   spec.time_limit = c.time_limit;
   spec.blocks = Blocks(c);
@@ -490,8 +509,44 @@ void LbfEnv::WriteObservations(absl::Span<float> out) const {
   WritePaddedObservations(out.data(), spec_.obs_dim, offsets);
 }
 
+void LbfEnv::WriteGridObservation(int i, float* out) const {
+  // Channel-major [agents | foods | access], each S x S row-major; view cell
+  // (a, b) is grid cell (row - fov + a, col - fov + b), the agent at the
+  // centre (fov, fov). Outside the grid: levels -1, access 0.
+  const int g = config_.grid_size, fov = config_.fov, s = ViewSide(config_);
+  const int s2 = s * s;
+  const LbfAgent& me = agents_[i];
+  const int r0 = me.row - fov, c0 = me.col - fov;
+  float *agent_ch = out, *food_ch = out + s2, *access = out + 2 * s2;
+  for (int a = 0; a < s; ++a) {
+    for (int b = 0; b < s; ++b) {
+      const int r = r0 + a, c = c0 + b;
+      const bool inside = r >= 0 && c >= 0 && r < g && c < g;
+      agent_ch[a * s + b] = food_ch[a * s + b] = inside ? 0.f : -1.f;
+    }
+  }
+  auto put = [&](float* ch, int r, int c, int level) {
+    const int a = r - r0, b = c - c0;
+    if (a >= 0 && b >= 0 && a < s && b < s) ch[a * s + b] = level;
+  };
+  for (const LbfAgent& o : agents_) put(agent_ch, o.row, o.col, o.level);
+  for (const LbfFood& f : foods_) {
+    if (!f.eaten) put(food_ch, f.row, f.col, f.level);
+  }
+  // Access: 1 where both levels are 0 (an empty in-grid cell), and at the
+  // centre (staying is always possible).
+  for (int k = 0; k < s2; ++k)
+    access[k] = (agent_ch[k] + food_ch[k] == 0.f) ? 1.f : 0.f;
+  access[fov * s + fov] = 1.f;
+}
+
 void LbfEnv::WritePaddedObservations(float* out, size_t row_stride,
                                      const int* block_offsets) const {
+  if (config_.grid_observation) {
+    for (int i = 0; i < config_.num_agents; ++i)
+      WriteGridObservation(i, out + i * row_stride + block_offsets[0]);
+    return;
+  }
   const int p = config_.num_agents, nf = config_.num_food, fov = config_.fov;
   int32_t* er = ent_row_.data();
   int32_t* ec = ent_col_.data();

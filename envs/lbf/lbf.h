@@ -48,6 +48,10 @@ struct LbfConfig {
   bool normalize_reward =
       true;              // divide by S_f * L_tot (episode return in [0, 1])
   double penalty = 0.0;  // subtracted from every agent on a failed load (off)
+  // Jumanji's GridObserver instead of the VectorObserver: each agent sees
+  // three (2 fov + 1)^2 channels (agent levels, food levels, access), see
+  // docs/scenario-json.md, 'Grid observation'. Off for every paper task.
+  bool grid_observation = false;
 };
 
 // Structural checks every state needs (sizes >= 1, fov in [1, G], G*G >=
@@ -142,7 +146,8 @@ class LbfEnv : public Env, public PaddedObservationWriter {
   const std::string& task_name() const { return task_name_; }
 
   // The ObsBlock list of a config: food (F x 3), self (1 x 3), agents
-  // (P-1 x 3), all padded with (-1, -1, 0).
+  // (P-1 x 3), all padded with (-1, -1, 0); with grid_observation one block
+  // "grid" (1 x 3 S^2, S = 2 fov + 1) padded with an all-outside view.
   static std::vector<ObsBlock> Blocks(const LbfConfig& config);
   static EnvSpec MakeSpec(const LbfConfig& config);
 
@@ -157,6 +162,8 @@ class LbfEnv : public Env, public PaddedObservationWriter {
   }
   // occ_ = 0 inside, 3 on the border ring (no agents or foods).
   void ClearOccupancy();
+  // Grid observation of agent i (3 S^2 floats, channel-major) into `out`.
+  void WriteGridObservation(int i, float* out) const;
 
   LbfConfig config_;
   EnvSpec spec_;

@@ -566,5 +566,108 @@ TEST(LbfVecEnvTest, VecEnvRowsEqualRawEnvsSteppedAlone) {
   vec_env_test::ExpectFamilyVecEnvMatchesRawEnvs(LbfTasks(), 250);
 }
 
+// ------------------------------------------------------- grid observation
+
+std::unique_ptr<LbfEnv> GoldenGridEnv() {
+  std::unique_ptr<LbfEnv> vec = GoldenEnv();
+  json scenario = vec->ToJson();
+  scenario["config"]["grid_observation"] = true;
+  auto env = LbfEnv::CreateFromScenario(scenario);
+  EXPECT_TRUE(env.ok()) << env.status();
+  return std::move(env).value();
+}
+
+// The golden setup's channels, computed by hand from the layout in
+// docs/scenario-json.md, 'Grid observation' (Jumanji's GridObserver):
+// [agents | foods | access], 5x5 each, row-major, agent at the centre.
+TEST(LbfGridObservationTest, HandComputedChannelsOfTheGoldenSetup) {
+  std::unique_ptr<LbfEnv> env = GoldenGridEnv();
+  ASSERT_EQ(env->spec().obs_dim, 75);
+  ASSERT_EQ(env->spec().blocks.size(), 1u);
+  EXPECT_EQ(env->spec().blocks[0].name, "grid");
+  const float X = -1.f;  // outside the grid
+  // Agent 0 at (0, 0): view rows -2..2, cols -2..2.
+  EXPECT_THAT(Obs(*env, 0), ElementsAreArray<float>({
+                                // agent levels
+                                X, X, X, X, X,  //
+                                X, X, X, X, X,  //
+                                X, X, 1, 0, 0,  //
+                                X, X, 0, 2, 0,  //
+                                X, X, 0, 0, 4,  //
+                                // food levels
+                                X, X, X, X, X,  //
+                                X, X, X, X, X,  //
+                                X, X, 0, 0, 0,  //
+                                X, X, 0, 0, 0,  //
+                                X, X, 0, 4, 0,  //
+                                // access
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 1, 1, 1,  //
+                                0, 0, 1, 0, 1,  //
+                                0, 0, 1, 0, 0,  //
+                            }));
+  // Agent 2 at (2, 2): the view is rows 0..4, cols 0..4, all inside.
+  EXPECT_THAT(Obs(*env, 2), ElementsAreArray<float>({
+                                1, 0, 0, 0, 0,  //
+                                0, 2, 0, 0, 0,  //
+                                0, 0, 4, 0, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 4, 0, 4, 0,  //
+                                0, 0, 0, 0, 0,  //
+                                0, 0, 3, 0, 0,  //
+                                0, 1, 1, 1, 1,  //
+                                1, 0, 1, 1, 1,  //
+                                1, 0, 1, 0, 1,  //
+                                1, 1, 1, 1, 1,  //
+                                1, 1, 0, 1, 1,  //
+                            }));
+  // Eaten food leaves the food channel and frees its access cell: agents 1
+  // and 2 eat foods 0 and 1 (golden case LBF-2).
+  StepOut out = DoStep(*env, {kNoop, kLoad, kLoad});
+  EXPECT_GT(out.rewards[2], 0.f);
+  const std::vector<float> o = Obs(*env, 2);
+  EXPECT_EQ(o[25 + 2 * 5 + 1], 0.f);  // food 0 at view (2, 1): eaten
+  EXPECT_EQ(o[50 + 2 * 5 + 1], 1.f);  // and accessible
+  EXPECT_EQ(o[25 + 4 * 5 + 2], 3.f);  // food 2 still there
+}
+
+TEST(LbfGridObservationTest, OffByDefaultAndAbsentFromTheConfigJson) {
+  std::unique_ptr<LbfEnv> env = GoldenEnv();
+  EXPECT_FALSE(env->config().grid_observation);
+  EXPECT_EQ(env->spec().obs_dim, 18);
+  EXPECT_FALSE(env->ToJson()["config"].contains("grid_observation"));
+  EXPECT_TRUE(GoldenGridEnv()->ToJson()["config"]["grid_observation"]);
+  json bad = env->ToJson();
+  bad["config"]["grid_observation"] = 1;
+  EXPECT_THAT(env->FromJson(bad),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("config.grid_observation")));
+}
+
+// Usable in training: FamilyLayout pads grid tasks of different team sizes
+// to N_max + 3 S^2 and VecEnv's padded writes equal the raw envs'.
+TEST(LbfGridObservationTest, FamilyLayoutAndVecEnvUseTheGridWidth) {
+  std::vector<Task> tasks;
+  for (const Task& t : LbfTasks()) {
+    LbfConfig c = LbfConfigFromJson(t.config).value();
+    c.grid_observation = true;
+    tasks.push_back(MakeLbfTask(t.scenario + "-grid", t.split, c));
+  }
+  std::vector<const Task*> ptrs;
+  int max_agents = 0;
+  for (const Task& t : tasks) {
+    ptrs.push_back(&t);
+    max_agents = std::max(max_agents, t.spec.num_agents);
+  }
+  auto layout = FamilyLayout::Create(ptrs);
+  ASSERT_TRUE(layout.ok()) << layout.status();
+  EXPECT_EQ(layout->obs_width(), max_agents + 75);
+  vec_env_test::ExpectFamilyVecEnvMatchesRawEnvs(tasks, 100);
+}
+
 }  // namespace
 }  // namespace mtmarl::envs::lbf

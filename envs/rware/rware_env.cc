@@ -8,99 +8,27 @@
 #include "absl/strings/str_cat.h"
 #include "common/logging.h"
 #include "common/status_macros.h"
+#include "envs/core/json_util.h"
 
 namespace mtmarl::envs {
 namespace {
 
 using json = nlohmann::json;
 
-std::string Path(const std::string& where, const std::string& key) {
-  return where.empty() ? key : absl::StrCat(where, ".", key);
-}
-std::string Index(const std::string& where, int i) {
-  return absl::StrCat(where, "[", i, "]");
-}
-std::string Describe(const json& v) {
-  std::string s = v.dump();
-  if (s.size() > 60) s = s.substr(0, 57) + "...";
-  return s;
-}
+namespace ju = json_util;
+
+// json_util's messages with the offending value written in full (positions
+// and ids read better as [5,3] than as "array of 2 elements").
 absl::Status Bad(const std::string& field, const std::string& expected,
                  const json* got) {
-  if (got == nullptr) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("field '", field, "': missing (expected ", expected, ")"));
-  }
-  return absl::InvalidArgumentError(absl::StrCat(
-      "field '", field, "': expected ", expected, ", got ", Describe(*got)));
-}
-
-absl::Status CheckObject(const json& obj, const std::string& where,
-                         std::initializer_list<const char*> known) {
-  if (!obj.is_object())
-    return Bad(where.empty() ? "<scenario>" : where, "an object", &obj);
-  for (auto it = obj.begin(); it != obj.end(); ++it) {
-    bool ok = false;
-    for (const char* k : known) ok = ok || it.key() == k;
-    if (!ok) {
-      std::string list;
-      for (const char* k : known)
-        absl::StrAppend(&list, list.empty() ? "" : ", ", k);
-      return absl::InvalidArgumentError(
-          absl::StrCat("unknown field '", Path(where, it.key()),
-                       "' (known fields: ", list, ")"));
-    }
-  }
-  return absl::OkStatus();
-}
-
-// Reads an integer field. `required` = false keeps *out when absent.
-absl::Status ReadInt(const json& obj, const std::string& where, const char* key,
-                     int64_t lo, int64_t hi, bool required, int* out) {
-  const std::string field = Path(where, key);
-  const std::string expected = absl::StrCat("integer in [", lo, ", ", hi, "]");
-  auto it = obj.find(key);
-  if (it == obj.end() || it->is_null()) {
-    return required ? Bad(field, expected, nullptr) : absl::OkStatus();
-  }
-  if (!it->is_number_integer()) return Bad(field, expected, &*it);
-  const int64_t v = it->get<int64_t>();
-  if (v < lo || v > hi) return Bad(field, expected, &*it);
-  *out = static_cast<int>(v);
-  return absl::OkStatus();
-}
-
-absl::Status ReadBool(const json& obj, const std::string& where,
-                      const char* key, bool required, bool* out) {
-  const std::string field = Path(where, key);
-  auto it = obj.find(key);
-  if (it == obj.end() || it->is_null()) {
-    return required ? Bad(field, "a boolean", nullptr) : absl::OkStatus();
-  }
-  if (!it->is_boolean()) return Bad(field, "a boolean", &*it);
-  *out = it->get<bool>();
-  return absl::OkStatus();
-}
-
-absl::Status ReadArray(const json& obj, const std::string& where,
-                       const char* key, int size, const json** out) {
-  const std::string field = Path(where, key);
-  const std::string expected =
-      size < 0 ? std::string("an array")
-               : absl::StrCat("an array of ", size, " elements");
-  auto it = obj.find(key);
-  if (it == obj.end() || it->is_null()) return Bad(field, expected, nullptr);
-  if (!it->is_array() || (size >= 0 && static_cast<int>(it->size()) != size)) {
-    return Bad(field, expected, &*it);
-  }
-  *out = &*it;
-  return absl::OkStatus();
+  return got == nullptr ? ju::MissingField(field, expected)
+                        : ju::FieldErrorText(field, expected, got->dump());
 }
 
 // Reads "pos": [row, col] inside the grid.
 absl::Status ReadPos(const json& obj, const std::string& where, int rows,
                      int cols, int* x, int* y) {
-  const std::string field = Path(where, "pos");
+  const std::string field = ju::FieldPath(where, "pos");
   const std::string expected =
       absl::StrCat("[row, col] with row in [0, ", rows - 1, "] and col in [0, ",
                    cols - 1, "]");
@@ -182,21 +110,19 @@ nlohmann::json RwareConfig::ToJson() const {
 absl::StatusOr<RwareConfig> RwareConfig::FromJson(const nlohmann::json& j) {
   RwareConfig c;
   const std::string w = "config";
-  RETURN_IF_ERROR(
-      CheckObject(j, w,
-                  {"shelf_rows", "shelf_columns", "column_height", "num_agents",
-                   "sensor_range", "request_queue_size", "time_limit"}));
+  RETURN_IF_ERROR(ju::CheckKeys(
+      j, w,
+      {"shelf_rows", "shelf_columns", "column_height", "num_agents",
+       "sensor_range", "request_queue_size", "time_limit"}));
   constexpr int64_t kBig = 1000000;
-  RETURN_IF_ERROR(ReadInt(j, w, "shelf_rows", 1, 16, false, &c.shelf_rows));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "shelf_rows", 1, 16, &c.shelf_rows));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "shelf_columns", 1, 31, &c.shelf_columns));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "column_height", 1, 32, &c.column_height));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "num_agents", 1, 255, &c.num_agents));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "sensor_range", 0, 5, &c.sensor_range));
   RETURN_IF_ERROR(
-      ReadInt(j, w, "shelf_columns", 1, 31, false, &c.shelf_columns));
-  RETURN_IF_ERROR(
-      ReadInt(j, w, "column_height", 1, 32, false, &c.column_height));
-  RETURN_IF_ERROR(ReadInt(j, w, "num_agents", 1, 255, false, &c.num_agents));
-  RETURN_IF_ERROR(ReadInt(j, w, "sensor_range", 0, 5, false, &c.sensor_range));
-  RETURN_IF_ERROR(ReadInt(j, w, "request_queue_size", 1, kBig, false,
-                          &c.request_queue_size));
-  RETURN_IF_ERROR(ReadInt(j, w, "time_limit", 1, kBig, false, &c.time_limit));
+      ju::OptInt(j, w, "request_queue_size", 1, kBig, &c.request_queue_size));
+  RETURN_IF_ERROR(ju::OptInt(j, w, "time_limit", 1, kBig, &c.time_limit));
   RETURN_IF_ERROR(c.Validate());
   return c;
 }
@@ -650,8 +576,8 @@ nlohmann::json RwareEnv::ToJson() const {
 }
 
 absl::Status RwareEnv::FromJson(const nlohmann::json& scenario) {
-  RETURN_IF_ERROR(
-      CheckObject(scenario, "", {"family", "task", "config", "state", "rng"}));
+  RETURN_IF_ERROR(ju::CheckKeys(scenario, "",
+                                {"family", "task", "config", "state", "rng"}));
   auto fam = scenario.find("family");
   if (fam != scenario.end() &&
       !(fam->is_string() && fam->get<std::string>() == "rware")) {
@@ -679,40 +605,40 @@ absl::Status RwareEnv::FromJson(const nlohmann::json& scenario) {
 absl::Status RwareEnv::LoadState(const nlohmann::json& st,
                                  const nlohmann::json* rng_json) {
   const std::string w = "state";
-  RETURN_IF_ERROR(CheckObject(st, w,
-                              {"step_count", "deliveries", "terminated",
-                               "agents", "shelves", "request_queue"}));
+  RETURN_IF_ERROR(ju::CheckKeys(st, w,
+                                {"step_count", "deliveries", "terminated",
+                                 "agents", "shelves", "request_queue"}));
   RwareEnv next(*this);  // built aside: on error *this is unchanged
   const int n = num_agents(), s = num_shelves(), q = config_.request_queue_size;
-  RETURN_IF_ERROR(ReadInt(st, w, "step_count", 0, config_.time_limit, true,
-                          &next.step_count_));
+  RETURN_IF_ERROR(ju::GetInt(st, w, "step_count", 0, config_.time_limit,
+                             &next.step_count_));
   next.deliveries_ = 0;
   RETURN_IF_ERROR(
-      ReadInt(st, w, "deliveries", 0, 1 << 30, false, &next.deliveries_));
+      ju::OptInt(st, w, "deliveries", 0, 1 << 30, &next.deliveries_));
   bool terminated = false;
-  RETURN_IF_ERROR(ReadBool(st, w, "terminated", false, &terminated));
+  RETURN_IF_ERROR(ju::OptBool(st, w, "terminated", &terminated));
 
   const json* agents = nullptr;
-  RETURN_IF_ERROR(ReadArray(st, w, "agents", n, &agents));
+  RETURN_IF_ERROR(ju::GetArray(st, w, "agents", n, &agents));
   for (int i = 0; i < n; ++i) {
-    const std::string where = Index("state.agents", i);
+    const std::string where = ju::IndexPath("state.agents", i);
     const json& a = (*agents)[i];
-    RETURN_IF_ERROR(CheckObject(a, where, {"pos", "dir", "carrying"}));
+    RETURN_IF_ERROR(ju::CheckKeys(a, where, {"pos", "dir", "carrying"}));
     int x = 0, y = 0, dir = 0;
     bool carrying = false;
     RETURN_IF_ERROR(ReadPos(a, where, rows_, cols_, &x, &y));
-    RETURN_IF_ERROR(ReadInt(a, where, "dir", 0, 3, true, &dir));
-    RETURN_IF_ERROR(ReadBool(a, where, "carrying", false, &carrying));
+    RETURN_IF_ERROR(ju::GetInt(a, where, "dir", 0, 3, &dir));
+    RETURN_IF_ERROR(ju::OptBool(a, where, "carrying", &carrying));
     next.agents_[i] =
         RwareAgent{static_cast<int16_t>(x), static_cast<int16_t>(y),
                    static_cast<int8_t>(dir), static_cast<int8_t>(carrying)};
   }
 
   const json* queue = nullptr;
-  RETURN_IF_ERROR(ReadArray(st, w, "request_queue", q, &queue));
+  RETURN_IF_ERROR(ju::GetArray(st, w, "request_queue", q, &queue));
   std::fill(next.in_queue_.begin(), next.in_queue_.end(), 0);
   for (int j = 0; j < q; ++j) {
-    const std::string where = Index("state.request_queue", j);
+    const std::string where = ju::IndexPath("state.request_queue", j);
     const json& v = (*queue)[j];
     const std::string expected = absl::StrCat("a shelf id in [0, ", s - 1, "]");
     if (!v.is_number_integer() || v.get<int64_t>() < 0 ||
@@ -731,18 +657,18 @@ absl::Status RwareEnv::LoadState(const nlohmann::json& st,
 
   if (st.contains("shelves")) {
     const json* shelves = nullptr;
-    RETURN_IF_ERROR(ReadArray(st, w, "shelves", s, &shelves));
+    RETURN_IF_ERROR(ju::GetArray(st, w, "shelves", s, &shelves));
     for (int k = 0; k < s; ++k) {
-      const std::string where = Index("state.shelves", k);
+      const std::string where = ju::IndexPath("state.shelves", k);
       const json& sh = (*shelves)[k];
-      RETURN_IF_ERROR(CheckObject(sh, where, {"pos", "requested"}));
+      RETURN_IF_ERROR(ju::CheckKeys(sh, where, {"pos", "requested"}));
       int x = 0, y = 0;
       RETURN_IF_ERROR(ReadPos(sh, where, rows_, cols_, &x, &y));
       bool requested = next.in_queue_[k] != 0;
-      RETURN_IF_ERROR(ReadBool(sh, where, "requested", false, &requested));
+      RETURN_IF_ERROR(ju::OptBool(sh, where, "requested", &requested));
       if (requested != (next.in_queue_[k] != 0)) {
         return Bad(
-            Path(where, "requested"),
+            ju::FieldPath(where, "requested"),
             absl::StrCat(
                 next.in_queue_[k] ? "true" : "false",
                 " (a shelf is requested iff its id is in state.request_queue)"),
@@ -766,7 +692,7 @@ absl::Status RwareEnv::LoadState(const nlohmann::json& st,
   for (int k = 0; k < s; ++k) {
     const int c = next.shelves_[k].x * cols_ + next.shelves_[k].y;
     if (shelf_at[c] >= 0) {
-      return Bad(Path(Index("state.shelves", k), "pos"),
+      return Bad(ju::FieldPath(ju::IndexPath("state.shelves", k), "pos"),
                  absl::StrCat("a cell not holding shelf ", shelf_at[c]),
                  &st["shelves"][k]["pos"]);
     }
@@ -777,14 +703,14 @@ absl::Status RwareEnv::LoadState(const nlohmann::json& st,
     const int c = a.x * cols_ + a.y;
     if (agent_at[c] >= 0 && !terminated) {
       return Bad(
-          Path(Index("state.agents", i), "pos"),
+          ju::FieldPath(ju::IndexPath("state.agents", i), "pos"),
           absl::StrCat("a cell not occupied by agent ", agent_at[c],
                        " (only a terminated state may hold a collision)"),
           &(*agents)[i]["pos"]);
     }
     agent_at[c] = i;
     if (a.carrying && shelf_at[c] < 0) {
-      return Bad(Path(Index("state.agents", i), "carrying"),
+      return Bad(ju::FieldPath(ju::IndexPath("state.agents", i), "carrying"),
                  "false (no shelf stands at the agent's cell)",
                  &(*agents)[i]["carrying"]);
     }
@@ -795,7 +721,7 @@ absl::Status RwareEnv::LoadState(const nlohmann::json& st,
     if (IsHighway(sh.x, sh.y) &&
         (agent_at[c] < 0 || !next.agents_[agent_at[c]].carrying)) {
       return Bad(
-          Path(Index("state.shelves", k), "pos"),
+          ju::FieldPath(ju::IndexPath("state.shelves", k), "pos"),
           "a shelf slot (a shelf stands on a highway cell only while carried)",
           &st["shelves"][k]["pos"]);
     }

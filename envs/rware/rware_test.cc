@@ -639,7 +639,7 @@ TEST(RwareJsonTest, BadInputIsInvalidArgumentNamingTheField) {
   EXPECT_THAT(env->FromJson(s),
               StatusIs(absl::StatusCode::kInvalidArgument,
                        AllOf(HasSubstr("state.agents[0].carrying"),
-                             HasSubstr("a boolean"))));
+                             HasSubstr("expected boolean"))));
 
   s = GoldenScenario();
   s["state"]["agents"][0]["dir"] = 4;
@@ -654,8 +654,9 @@ TEST(RwareJsonTest, BadInputIsInvalidArgumentNamingTheField) {
                                          HasSubstr("state.request_queue[2]")));
   s = GoldenScenario();
   s["state"]["request_queue"] = {1, 2, 6};
-  EXPECT_THAT(env->FromJson(s), StatusIs(absl::StatusCode::kInvalidArgument,
-                                         HasSubstr("an array of 4 elements")));
+  EXPECT_THAT(env->FromJson(s),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("expected array of 4 elements")));
 
   s = GoldenScenario();
   s["state"]["step_count"] = 11;

@@ -6,8 +6,8 @@ if(TARGET mtmarl_envs_core)
 endif()
 
 mtmarl_cc_library(NAME mtmarl_envs_smax
-  SRCS smax_config.cc smax_json.cc smax_env.cc smax_expert.cc smax_planner.cc smax_tasks.cc
-  HDRS smax_config.h smax_json.h smax_env.h smax_expert.h smax_planner.h smax_tasks.h
+  SRCS smax_config.cc smax_env.cc smax_expert.cc smax_planner.cc smax_tasks.cc
+  HDRS smax_config.h smax_env.h smax_expert.h smax_planner.h smax_tasks.h
   DEPS ${_smax_deps})
 
 mtmarl_cc_test(NAME smax_env_test SRCS smax_env_test.cc DEPS mtmarl_envs_smax LABELS unit)

@@ -2,7 +2,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/status_macros.h"
-#include "envs/smax/smax_json.h"
+#include "envs/core/json_util.h"
 
 namespace mtmarl::envs {
 
@@ -49,68 +49,63 @@ nlohmann::json SmaxConfigToJson(const SmaxConfig& c) {
 
 absl::StatusOr<SmaxConfig> SmaxConfigFromJson(const nlohmann::json& j,
                                               const std::string& where) {
-  using namespace smax_json;  // NOLINT
+  namespace ju = json_util;
   RETURN_IF_ERROR(
-      CheckObject(j, where,
-                  {"num_allies", "num_enemies", "map_width", "map_height",
-                   "world_steps_per_env_step", "time_per_step", "max_steps",
-                   "won_battle_bonus", "walls_cause_death", "see_enemy_actions",
-                   "head_semantics", "enemy_shoots", "attack_mode",
-                   "spawn_noise", "unit_types"}));
+      ju::CheckKeys(j, where,
+                    {"num_allies", "num_enemies", "map_width", "map_height",
+                     "world_steps_per_env_step", "time_per_step", "max_steps",
+                     "won_battle_bonus", "walls_cause_death",
+                     "see_enemy_actions", "head_semantics", "enemy_shoots",
+                     "attack_mode", "spawn_noise", "unit_types"}));
   SmaxConfig c;
-  RETURN_IF_ERROR(ReadInt(j, where, "num_allies", 1, 64, false, &c.num_allies));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "num_allies", 1, 64, &c.num_allies));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "num_enemies", 1, 64, &c.num_enemies));
+  RETURN_IF_ERROR(ju::OptFloat(j, where, "map_width", 1, 1e4, &c.map_width));
+  RETURN_IF_ERROR(ju::OptFloat(j, where, "map_height", 1, 1e4, &c.map_height));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "world_steps_per_env_step", 1, 1000,
+                             &c.world_steps_per_env_step));
   RETURN_IF_ERROR(
-      ReadInt(j, where, "num_enemies", 1, 64, false, &c.num_enemies));
+      ju::OptFloat(j, where, "time_per_step", 1e-6, 10, &c.time_per_step));
+  RETURN_IF_ERROR(ju::OptInt(j, where, "max_steps", 0, 1000000, &c.max_steps));
+  RETURN_IF_ERROR(ju::OptFloat(j, where, "won_battle_bonus", -1e6, 1e6,
+                               &c.won_battle_bonus));
   RETURN_IF_ERROR(
-      ReadFloat(j, where, "map_width", 1, 1e4, false, &c.map_width));
+      ju::OptBool(j, where, "walls_cause_death", &c.walls_cause_death));
   RETURN_IF_ERROR(
-      ReadFloat(j, where, "map_height", 1, 1e4, false, &c.map_height));
-  RETURN_IF_ERROR(ReadInt(j, where, "world_steps_per_env_step", 1, 1000, false,
-                          &c.world_steps_per_env_step));
+      ju::OptBool(j, where, "see_enemy_actions", &c.see_enemy_actions));
+  RETURN_IF_ERROR(ju::OptBool(j, where, "head_semantics", &c.head_semantics));
+  RETURN_IF_ERROR(ju::OptBool(j, where, "enemy_shoots", &c.enemy_shoots));
+  RETURN_IF_ERROR(ju::OptString(j, where, "attack_mode", &c.attack_mode));
   RETURN_IF_ERROR(
-      ReadFloat(j, where, "time_per_step", 1e-6, 10, false, &c.time_per_step));
-  RETURN_IF_ERROR(
-      ReadInt(j, where, "max_steps", 0, 1000000, false, &c.max_steps));
-  RETURN_IF_ERROR(ReadFloat(j, where, "won_battle_bonus", -1e6, 1e6, false,
-                            &c.won_battle_bonus));
-  RETURN_IF_ERROR(
-      ReadBool(j, where, "walls_cause_death", false, &c.walls_cause_death));
-  RETURN_IF_ERROR(
-      ReadBool(j, where, "see_enemy_actions", false, &c.see_enemy_actions));
-  RETURN_IF_ERROR(
-      ReadBool(j, where, "head_semantics", false, &c.head_semantics));
-  RETURN_IF_ERROR(ReadBool(j, where, "enemy_shoots", false, &c.enemy_shoots));
-  RETURN_IF_ERROR(ReadString(j, where, "attack_mode", false, &c.attack_mode));
-  RETURN_IF_ERROR(
-      ReadFloat(j, where, "spawn_noise", 0, 1e4, false, &c.spawn_noise));
+      ju::OptFloat(j, where, "spawn_noise", 0, 1e4, &c.spawn_noise));
   if (j.contains("unit_types") && !j["unit_types"].is_null()) {
     const nlohmann::json& types = j["unit_types"];
-    const std::string tw = Path(where, "unit_types");
+    const std::string tw = ju::FieldPath(where, "unit_types");
     if (!types.is_array() ||
         types.size() != static_cast<size_t>(kSmaxNumUnitTypes)) {
       return absl::InvalidArgumentError(absl::StrCat(
           "field '", tw, "': expected array of ", kSmaxNumUnitTypes,
-          " unit-type objects, got ", Describe(types)));
+          " unit-type objects, got ", ju::Describe(types)));
     }
     for (int t = 0; t < kSmaxNumUnitTypes; ++t) {
-      const std::string w = Index(tw, t);
+      const std::string w = ju::IndexPath(tw, t);
       const nlohmann::json& o = types[t];
       SmaxUnitType& u = c.unit_types[t];
+      RETURN_IF_ERROR(ju::CheckKeys(
+          o, w,
+          {"name", "speed", "attack", "attack_range", "sight_range", "radius",
+           "health", "weapon_cooldown"}));
+      RETURN_IF_ERROR(ju::OptString(o, w, "name", &u.name));
+      RETURN_IF_ERROR(ju::OptFloat(o, w, "speed", 0, 1e4, &u.speed));
+      RETURN_IF_ERROR(ju::OptFloat(o, w, "attack", 0, 1e6, &u.attack));
       RETURN_IF_ERROR(
-          CheckObject(o, w,
-                      {"name", "speed", "attack", "attack_range", "sight_range",
-                       "radius", "health", "weapon_cooldown"}));
-      RETURN_IF_ERROR(ReadString(o, w, "name", false, &u.name));
-      RETURN_IF_ERROR(ReadFloat(o, w, "speed", 0, 1e4, false, &u.speed));
-      RETURN_IF_ERROR(ReadFloat(o, w, "attack", 0, 1e6, false, &u.attack));
+          ju::OptFloat(o, w, "attack_range", 0, 1e4, &u.attack_range));
       RETURN_IF_ERROR(
-          ReadFloat(o, w, "attack_range", 0, 1e4, false, &u.attack_range));
+          ju::OptFloat(o, w, "sight_range", 1e-6, 1e4, &u.sight_range));
+      RETURN_IF_ERROR(ju::OptFloat(o, w, "radius", 0, 1e4, &u.radius));
+      RETURN_IF_ERROR(ju::OptFloat(o, w, "health", 1e-6, 1e9, &u.health));
       RETURN_IF_ERROR(
-          ReadFloat(o, w, "sight_range", 1e-6, 1e4, false, &u.sight_range));
-      RETURN_IF_ERROR(ReadFloat(o, w, "radius", 0, 1e4, false, &u.radius));
-      RETURN_IF_ERROR(ReadFloat(o, w, "health", 1e-6, 1e9, false, &u.health));
-      RETURN_IF_ERROR(ReadFloat(o, w, "weapon_cooldown", 1e-6, 1e4, false,
-                                &u.weapon_cooldown));
+          ju::OptFloat(o, w, "weapon_cooldown", 1e-6, 1e4, &u.weapon_cooldown));
     }
   }
   RETURN_IF_ERROR(ValidateSmaxConfig(c));

@@ -9,7 +9,7 @@
 #include "absl/strings/str_format.h"
 #include "common/logging.h"
 #include "common/status_macros.h"
-#include "envs/smax/smax_json.h"
+#include "envs/core/json_util.h"
 
 namespace mtmarl::envs {
 namespace {
@@ -528,10 +528,14 @@ nlohmann::json SmaxEnv::ToJson() const {
 }
 
 absl::Status SmaxEnv::FromJson(const nlohmann::json& scenario) {
-  using namespace smax_json;  // NOLINT
-  RETURN_IF_ERROR(CheckObject(scenario, "", {"family", "config", "state"}));
-  std::string family;
-  RETURN_IF_ERROR(ReadString(scenario, "", "family", true, &family));
+  namespace ju = json_util;
+  RETURN_IF_ERROR(
+      ju::CheckKeys(scenario, "", {"family", "task", "config", "state"}));
+  std::string family, task;
+  RETURN_IF_ERROR(ju::GetString(scenario, "", "family", &family));
+  // "task" is informative (the common envelope); SMAX keeps its RNG in
+  // state.rng.
+  RETURN_IF_ERROR(ju::OptString(scenario, "", "task", &task));
   if (family != "smax") {
     return absl::InvalidArgumentError(absl::StrCat(
         "field 'family': expected \"smax\", got \"", family, "\""));
@@ -551,13 +555,12 @@ absl::Status SmaxEnv::FromJson(const nlohmann::json& scenario) {
         "field 'state': missing (expected an object)");
   }
   const nlohmann::json& st = scenario["state"];
-  RETURN_IF_ERROR(
-      CheckObject(st, "state", {"step", "done", "rng", "units", "heuristic"}));
-  RETURN_IF_ERROR(
-      ReadInt(st, "state", "step", 0, 1000000000, false, &next.step_));
-  RETURN_IF_ERROR(ReadBool(st, "state", "done", false, &next.done_));
+  RETURN_IF_ERROR(ju::CheckKeys(st, "state",
+                                {"step", "done", "rng", "units", "heuristic"}));
+  RETURN_IF_ERROR(ju::OptInt(st, "state", "step", 0, 1000000000, &next.step_));
+  RETURN_IF_ERROR(ju::OptBool(st, "state", "done", &next.done_));
   std::string rng_state;
-  RETURN_IF_ERROR(ReadString(st, "state", "rng", false, &rng_state));
+  RETURN_IF_ERROR(ju::OptString(st, "state", "rng", &rng_state));
   if (!rng_state.empty()) {
     absl::Status s = next.rng_.RestoreState(rng_state);
     if (!s.ok()) {
@@ -569,49 +572,48 @@ absl::Status SmaxEnv::FromJson(const nlohmann::json& scenario) {
   }
   if (!st.contains("units") || !st["units"].is_array() ||
       st["units"].size() != static_cast<size_t>(total)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("field 'state.units': expected array of ", total,
-                     " units (", n, " allies then ", m, " enemies), got ",
-                     st.contains("units") ? Describe(st["units"]) : "nothing"));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "field 'state.units': expected array of ", total, " units (", n,
+        " allies then ", m, " enemies), got ",
+        st.contains("units") ? ju::Describe(st["units"]) : "nothing"));
   }
   const float big = 1e6f;
   for (int u = 0; u < total; ++u) {
-    const std::string w = Index("state.units", u);
+    const std::string w = ju::IndexPath("state.units", u);
     const nlohmann::json& o = st["units"][u];
-    RETURN_IF_ERROR(CheckObject(o, w,
-                                {"name", "pos", "health", "alive", "type",
-                                 "cooldown", "prev_move", "prev_attack"}));
+    RETURN_IF_ERROR(ju::CheckKeys(o, w,
+                                  {"name", "pos", "health", "alive", "type",
+                                   "cooldown", "prev_move", "prev_attack"}));
     const std::string expected_name =
         u < n ? absl::StrCat("ally_", u) : absl::StrCat("enemy_", u - n);
     std::string name = expected_name;
-    RETURN_IF_ERROR(ReadString(o, w, "name", false, &name));
+    RETURN_IF_ERROR(ju::OptString(o, w, "name", &name));
     if (name != expected_name) {
       return absl::InvalidArgumentError(
           absl::StrCat("field '", w, ".name': expected \"", expected_name,
                        "\", got \"", name, "\""));
     }
     RETURN_IF_ERROR(
-        ReadInt(o, w, "type", 0, kSmaxNumUnitTypes - 1, false, &next.type_[u]));
+        ju::OptInt(o, w, "type", 0, kSmaxNumUnitTypes - 1, &next.type_[u]));
     const float max_hp = next.config_.unit_types[next.type_[u]].health;
     RETURN_IF_ERROR(
-        ReadVec2(o, w, "pos", -big, big, true, &next.px_[u], &next.py_[u]));
-    RETURN_IF_ERROR(
-        ReadFloat(o, w, "health", 0, max_hp, true, &next.health_[u]));
+        ju::GetVec2(o, w, "pos", -big, big, &next.px_[u], &next.py_[u]));
+    RETURN_IF_ERROR(ju::GetFloat(o, w, "health", 0, max_hp, &next.health_[u]));
     next.alive_[u] = next.health_[u] > 0.f;
     bool alive = next.alive_[u] != 0;
-    RETURN_IF_ERROR(ReadBool(o, w, "alive", false, &alive));
+    RETURN_IF_ERROR(ju::OptBool(o, w, "alive", &alive));
     if (alive != (next.alive_[u] != 0)) {
       return absl::InvalidArgumentError(absl::StrCat(
           "field '", w, ".alive': expected ", next.alive_[u] ? "true" : "false",
           " (alive is health > 0), got ", alive ? "true" : "false"));
     }
     RETURN_IF_ERROR(
-        ReadFloat(o, w, "cooldown", -big, big, false, &next.cooldown_[u]));
-    RETURN_IF_ERROR(ReadVec2(o, w, "prev_move", -1, 1, false, &next.prev_mx_[u],
-                             &next.prev_my_[u]));
+        ju::OptFloat(o, w, "cooldown", -big, big, &next.cooldown_[u]));
+    RETURN_IF_ERROR(ju::OptVec2(o, w, "prev_move", -1, 1, &next.prev_mx_[u],
+                                &next.prev_my_[u]));
     const int max_action = kSmaxNumMoveActions + (u < n ? m : n) - 1;
-    RETURN_IF_ERROR(ReadInt(o, w, "prev_attack", 0, max_action, false,
-                            &next.prev_attack_[u]));
+    RETURN_IF_ERROR(
+        ju::OptInt(o, w, "prev_attack", 0, max_action, &next.prev_attack_[u]));
     if (next.prev_attack_[u] != 0 &&
         next.prev_attack_[u] < kSmaxNumMoveActions) {
       return absl::InvalidArgumentError(absl::StrCat(
@@ -624,16 +626,16 @@ absl::Status SmaxEnv::FromJson(const nlohmann::json& scenario) {
     if (!hs.is_array() || hs.size() != static_cast<size_t>(m)) {
       return absl::InvalidArgumentError(
           absl::StrCat("field 'state.heuristic': expected array of ", m,
-                       " enemy states, got ", Describe(hs)));
+                       " enemy states, got ", ju::Describe(hs)));
     }
     for (int e = 0; e < m; ++e) {
-      const std::string w = Index("state.heuristic", e);
+      const std::string w = ju::IndexPath("state.heuristic", e);
       RETURN_IF_ERROR(
-          CheckObject(hs[e], w, {"default_target", "last_attacked"}));
-      RETURN_IF_ERROR(ReadVec2(hs[e], w, "default_target", -big, big, false,
-                               &next.default_tx_[e], &next.default_ty_[e]));
-      RETURN_IF_ERROR(ReadInt(hs[e], w, "last_attacked", -1, n - 1, false,
-                              &next.last_attacked_[e]));
+          ju::CheckKeys(hs[e], w, {"default_target", "last_attacked"}));
+      RETURN_IF_ERROR(ju::OptVec2(hs[e], w, "default_target", -big, big,
+                                  &next.default_tx_[e], &next.default_ty_[e]));
+      RETURN_IF_ERROR(ju::OptInt(hs[e], w, "last_attacked", -1, n - 1,
+                                 &next.last_attacked_[e]));
     }
   }
   next.RefreshUnitStats();
