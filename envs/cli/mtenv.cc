@@ -2,8 +2,10 @@
 //
 //   mtenv list [--env E] [--split train|test] [--format table|json]
 //   mtenv describe TASK
-//   mtenv reset TASK --seed S [--instance I]
-//   mtenv step SCENARIO.json --actions "a0,a1,...;a0,a1,..."
+//   mtenv reset TASK --seed S [--instance I] [--step0]
+//   mtenv reset SCENARIO.json
+//   mtenv step SCENARIO.json --actions "a0,a1,...;a0,a1,..." [--unmasked]
+//       [--enemy-actions "e0,h,...;..."]
 //   mtenv rollout TASK --policy expert|random|quality=Q --episodes N
 //       --seed S [--threads K]
 //   mtenv render SCENARIO.json
@@ -29,20 +31,22 @@
 #include "CLI/CLI.hpp"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/ascii.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
-#include "envs/cli/gif_writer.h"
 #include "common/file_util.h"
 #include "common/progress.h"
 #include "common/provenance.h"
 #include "common/rng.h"
 #include "common/status_macros.h"
+#include "envs/cli/gif_writer.h"
 #include "envs/core/canvas.h"
 #include "envs/core/json_util.h"
 #include "envs/registry/registry.h"
+#include "envs/registry/scenario_env.h"
 
 namespace mtmarl::envs {
 namespace {
@@ -97,47 +101,25 @@ absl::StatusOr<json> ReadJsonFile(const std::string& path) {
   return json_util::Parse(text, absl::StrCat("'", path, "'"));
 }
 
-// Builds an env holding the scenario: its "task" (if given) or the first task
-// of its family supplies the env type; FromJson supplies config and state.
-absl::StatusOr<std::unique_ptr<Env>> EnvFromScenario(const json& scenario,
-                                                     const Task** task) {
+// Builds an env holding the scenario with its family's own reader, so any
+// config the family accepts works (docs/scenario-json.md). A "task" field,
+// when present, must name a registered task of the scenario's family.
+absl::StatusOr<std::unique_ptr<Env>> EnvFromScenario(const json& scenario) {
   if (!scenario.is_object()) {
     return absl::InvalidArgumentError("scenario: expected a JSON object");
   }
   std::string family, task_name;
   RETURN_IF_ERROR(json_util::GetString(scenario, "", "family", &family));
   RETURN_IF_ERROR(json_util::OptString(scenario, "", "task", &task_name));
-  const Task* t = nullptr;
   if (!task_name.empty()) {
-    ASSIGN_OR_RETURN(t, FindTask(task_name));
+    ASSIGN_OR_RETURN(const Task* t, FindTask(task_name));
     if (t->family != family) {
       return absl::InvalidArgumentError(
           absl::StrCat("field 'task': task ", task_name, " is not of family '",
                        family, "'"));
     }
-  } else {
-    std::vector<const Task*> tasks = TasksOf(family);
-    if (tasks.empty()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("field 'family': unknown or unbuilt family '", family,
-                       "' (known: ", absl::StrJoin(Families(), ", "), ")"));
-    }
-    // The task whose config equals the scenario's (families may require the
-    // env's config to match), else the family's first task.
-    t = tasks[0];
-    if (auto it = scenario.find("config"); it != scenario.end()) {
-      for (const Task* c : tasks) {
-        if (c->config == *it) {
-          t = c;
-          break;
-        }
-      }
-    }
   }
-  std::unique_ptr<Env> env = t->make_env(0, 0);
-  RETURN_IF_ERROR(env->FromJson(scenario));
-  *task = t;
-  return env;
+  return CreateEnvFromScenario(scenario);
 }
 
 std::string MaskString(const uint8_t* m, int n) {
@@ -145,9 +127,14 @@ std::string MaskString(const uint8_t* m, int n) {
   return absl::StrJoin(v, ",");
 }
 
-// Parses "a0,a1;a0,a1" into steps of actions.
+// Marks a heuristic enemy action in --enemy-actions ("h").
+constexpr int32_t kHeuristic = kHeuristicEnemyAction;
+
+// Parses "a0,a1;a0,a1" into steps of actions (`flag` names the option and
+// `who` the units in messages; `allow_h` accepts "h" as kHeuristic).
 absl::StatusOr<std::vector<std::vector<int32_t>>> ParseActions(
-    const std::string& text, int num_agents) {
+    const std::string& text, int num_agents, const char* flag = "--actions",
+    const char* who = "agents", bool allow_h = false) {
   std::vector<std::vector<int32_t>> steps;
   int k = 0;
   for (absl::string_view group :
@@ -156,23 +143,25 @@ absl::StatusOr<std::vector<std::vector<int32_t>>> ParseActions(
     std::vector<int32_t> actions;
     for (absl::string_view tok : absl::StrSplit(group, ',')) {
       int32_t a = 0;
-      if (!absl::SimpleAtoi(tok, &a)) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--actions: step ", k, ": '", std::string(tok),
-                         "' is not an integer action"));
+      if (allow_h && absl::StripAsciiWhitespace(tok) == "h") {
+        a = kHeuristic;
+      } else if (!absl::SimpleAtoi(tok, &a)) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            flag, ": step ", k, ": '", std::string(tok), "' is not an integer ",
+            allow_h ? "action or 'h'" : "action"));
       }
       actions.push_back(a);
     }
     if (static_cast<int>(actions.size()) != num_agents) {
       return absl::InvalidArgumentError(
-          absl::StrCat("--actions: step ", k, " has ", actions.size(),
-                       " actions, the scenario has ", num_agents, " agents"));
+          absl::StrCat(flag, ": step ", k, " has ", actions.size(),
+                       " actions, the scenario has ", num_agents, " ", who));
     }
     steps.push_back(std::move(actions));
   }
   if (steps.empty()) {
-    return absl::InvalidArgumentError(
-        "--actions: no steps given (expected \"a0,a1,...;a0,a1,...\")");
+    return absl::InvalidArgumentError(absl::StrCat(
+        flag, ": no steps given (expected \"a0,a1,...;a0,a1,...\")"));
   }
   return steps;
 }
@@ -307,22 +296,111 @@ absl::Status CmdDescribe(const std::string& name) {
   return absl::OkStatus();
 }
 
-absl::Status CmdReset(const std::string& name, uint64_t seed,
-                      uint64_t instance) {
-  ASSIGN_OR_RETURN(const Task* t, FindTask(name));
-  std::unique_ptr<Env> env = t->make_env(seed, instance);
-  std::cout << env->ToJson().dump() << "\n";
+// Rows [n, width] of a flat buffer as a JSON array of arrays.
+template <typename T>
+json Rows(const std::vector<T>& flat, int n, int width) {
+  json rows = json::array();
+  for (int i = 0; i < n; ++i) {
+    rows.push_back(
+        std::vector<T>(flat.begin() + static_cast<size_t>(i) * width,
+                       flat.begin() + static_cast<size_t>(i + 1) * width));
+  }
+  return rows;
+}
+
+// The part of an output line every step and the step-0 line share: the
+// state, observations, masks and, for SMAX, the enemies' observations.
+json StateLine(const Env& env) {
+  const EnvSpec& spec = env.spec();
+  const int n = spec.num_agents;
+  std::vector<float> obs(static_cast<size_t>(n) * spec.obs_dim);
+  std::vector<uint8_t> masks(static_cast<size_t>(n) * spec.num_actions);
+  env.WriteObservations(absl::MakeSpan(obs));
+  env.WriteActionMasks(absl::MakeSpan(masks));
+  std::vector<int> mask_ints(masks.begin(), masks.end());
+  json line = {{"step", env.step_count()},
+               {"scenario", env.ToJson()},
+               {"observations", Rows(obs, n, spec.obs_dim)},
+               {"masks", Rows(mask_ints, n, spec.num_actions)}};
+  if (const int m = NumEnemies(env); m > 0) {
+    // Enemy e's own view (unit N + e; it sees the units in reverse order).
+    const int width = EnemyObservationDim(env);
+    std::vector<float> enemy(static_cast<size_t>(m) * width);
+    WriteEnemyObservations(env, absl::MakeSpan(enemy));
+    line["enemy_observations"] = Rows(enemy, m, width);
+  }
+  return line;
+}
+
+// dm_env-style step type of an output line: "first" (step 0 of a replay),
+// "mid", or "last" (terminated or truncated).
+const char* StepType(const StepResult& r) {
+  return (r.terminated || r.truncated) ? "last" : "mid";
+}
+
+absl::Status CmdReset(const std::string& target, bool has_seed, uint64_t seed,
+                      uint64_t instance, bool step0) {
+  std::unique_ptr<Env> env;
+  if (IsFile(target) || target == "-") {
+    // A scenario: printed as it stands (no Reset()), as the step-0 line.
+    ASSIGN_OR_RETURN(json scenario, ReadJsonFile(target));
+    ASSIGN_OR_RETURN(env, EnvFromScenario(scenario));
+    step0 = true;
+  } else {
+    absl::StatusOr<const Task*> t = FindTask(target);
+    if (!t.ok()) {
+      return absl::NotFoundError(absl::StrCat(
+          "'", target, "' is neither a readable scenario file nor a task: ",
+          t.status().message()));
+    }
+    if (!has_seed) {
+      return absl::InvalidArgumentError(
+          "--seed is required when resetting a task");
+    }
+    env = (*t)->make_env(seed, instance);
+    if (!step0) {
+      std::cout << env->ToJson().dump() << "\n";
+      return absl::OkStatus();
+    }
+  }
+  json line = StateLine(*env);
+  line["step_type"] = "first";
+  line["discounts"] = std::vector<float>(env->spec().num_agents, 1.f);
+  std::cout << line.dump() << "\n";
   return absl::OkStatus();
 }
 
-absl::Status CmdStep(const std::string& path, const std::string& actions_text) {
+struct StepFlags {
+  std::string actions;
+  bool unmasked = false;
+  std::string enemy_actions;  // SMAX only; "" = the heuristic
+};
+
+absl::Status CmdStep(const std::string& path, const StepFlags& flags) {
   ASSIGN_OR_RETURN(json scenario, ReadJsonFile(path));
-  const Task* task = nullptr;
-  ASSIGN_OR_RETURN(std::unique_ptr<Env> env, EnvFromScenario(scenario, &task));
+  ASSIGN_OR_RETURN(std::unique_ptr<Env> env, EnvFromScenario(scenario));
   const EnvSpec& spec = env->spec();
-  ASSIGN_OR_RETURN(auto steps, ParseActions(actions_text, spec.num_agents));
+  ASSIGN_OR_RETURN(auto steps, ParseActions(flags.actions, spec.num_agents));
+  const int num_enemies = NumEnemies(*env);
+  std::vector<std::vector<int32_t>> enemy_steps;
+  if (!flags.enemy_actions.empty()) {
+    if (num_enemies == 0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--enemy-actions: only SMAX scenarios have enemies (this "
+          "one is ",
+          spec.family, ")"));
+    }
+    ASSIGN_OR_RETURN(enemy_steps,
+                     ParseActions(flags.enemy_actions, num_enemies,
+                                  "--enemy-actions", "enemies", true));
+    if (enemy_steps.size() != steps.size()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--enemy-actions: ", enemy_steps.size(),
+                       " steps given, --actions has ", steps.size()));
+    }
+  }
   const int n = spec.num_agents, a_count = spec.num_actions;
-  std::vector<float> obs(static_cast<size_t>(n) * spec.obs_dim), rewards(n);
+  std::vector<float> rewards(n), discounts(n);
   std::vector<uint8_t> masks(static_cast<size_t>(n) * a_count);
   std::string out;  // printed only if every step is valid (no partial output)
   for (size_t k = 0; k < steps.size(); ++k) {
@@ -330,32 +408,56 @@ absl::Status CmdStep(const std::string& path, const std::string& actions_text) {
     for (int i = 0; i < n; ++i) {
       const int32_t a = steps[k][i];
       const uint8_t* m = &masks[static_cast<size_t>(i) * a_count];
-      if (a < 0 || a >= a_count || !m[a]) {
+      if (flags.unmasked && (a < 0 || a >= a_count)) {
+        return absl::InvalidArgumentError(
+            absl::StrCat("step ", k + 1, ": action ", a, " of agent ", i,
+                         " is out of range [0, ", a_count - 1, "]"));
+      }
+      if (!flags.unmasked && (a < 0 || a >= a_count || !m[a])) {
         std::vector<int> legal;
         for (int b = 0; b < a_count; ++b) {
           if (m[b]) legal.push_back(b);
         }
-        return absl::InvalidArgumentError(
-            absl::StrCat("step ", k + 1, ": action ", a, " of agent ", i,
-                         " is illegal (mask ", MaskString(m, a_count),
-                         "; legal actions ", absl::StrJoin(legal, ","), ")"));
+        return absl::InvalidArgumentError(absl::StrCat(
+            "step ", k + 1, ": action ", a, " of agent ", i,
+            " is illegal (mask ", MaskString(m, a_count), "; legal actions ",
+            absl::StrJoin(legal, ","), "; --unmasked applies it anyway)"));
       }
     }
     StepResult r;
-    env->Step(steps[k], absl::MakeSpan(rewards), &r);
-    env->WriteObservations(absl::MakeSpan(obs));
-    env->WriteActionMasks(absl::MakeSpan(masks));
-    json o = json::array(), m = json::array();
-    for (int i = 0; i < n; ++i) {
-      o.push_back(std::vector<float>(obs.begin() + i * spec.obs_dim,
-                                     obs.begin() + (i + 1) * spec.obs_dim));
-      m.push_back(std::vector<int>(masks.begin() + i * a_count,
-                                   masks.begin() + (i + 1) * a_count));
+    json enemy_used;
+    if (num_enemies > 0) {
+      // The heuristic's choice for enemies not given (all by default); see
+      // StepWithEnemyActions (envs/registry/scenario_env.h).
+      const int m = num_enemies, e_count = NumEnemyActions(*env);
+      std::vector<int32_t> enemy(m, kHeuristic);
+      if (!enemy_steps.empty()) enemy = enemy_steps[k];
+      for (int e = 0; e < m; ++e) {
+        if (enemy[e] != kHeuristic && (enemy[e] < 0 || enemy[e] >= e_count)) {
+          return absl::InvalidArgumentError(absl::StrCat(
+              "--enemy-actions: step ", k + 1, ": action ", enemy[e],
+              " of enemy ", e, " is out of range [0, ", e_count - 1,
+              "] (0-3 move, 4 stop, 5+k attack ally N-1-k) or 'h'"));
+        }
+      }
+      StepWithEnemyActions(*env, steps[k], absl::MakeSpan(enemy),
+                           absl::MakeSpan(rewards), &r);
+      // An 'h' left unresolved means the episode was already over (nothing
+      // was applied): printed as null.
+      if (std::count(enemy.begin(), enemy.end(), kHeuristic) == 0)
+        enemy_used = enemy;
+    } else {
+      env->Step(steps[k], absl::MakeSpan(rewards), &r);
     }
-    json line = {{"step", env->step_count()},  {"scenario", env->ToJson()},
-                 {"observations", o},          {"masks", m},
-                 {"rewards", rewards},         {"team_reward", r.team_reward},
-                 {"terminated", r.terminated}, {"truncated", r.truncated}};
+    WriteUpstreamDiscounts(*env, absl::MakeSpan(discounts));
+    json line = StateLine(*env);
+    line["rewards"] = rewards;
+    line["team_reward"] = r.team_reward;
+    line["terminated"] = r.terminated;
+    line["truncated"] = r.truncated;
+    line["step_type"] = StepType(r);
+    line["discounts"] = discounts;
+    if (num_enemies > 0) line["enemy_actions"] = enemy_used;
     absl::StrAppend(&out, line.dump(), "\n");
   }
   std::cout << out;
@@ -426,9 +528,7 @@ absl::Status CmdRender(const std::string& target, const std::string& policy,
                        int delay_cs) {
   if (IsFile(target) || target == "-") {
     ASSIGN_OR_RETURN(json scenario, ReadJsonFile(target));
-    const Task* task = nullptr;
-    ASSIGN_OR_RETURN(std::unique_ptr<Env> env,
-                     EnvFromScenario(scenario, &task));
+    ASSIGN_OR_RETURN(std::unique_ptr<Env> env, EnvFromScenario(scenario));
     if (!gif.empty()) {
       Canvas c;
       if (!env->DrawFrame(&c)) DrawTextFrame(env->Render(), 10, &c);
@@ -607,21 +707,41 @@ int Main(int argc, char** argv) {
       ->required();
 
   uint64_t seed = 0, instance = 0;
-  auto* reset =
-      app.add_subcommand("reset", "Print the scenario JSON of a fresh episode");
-  reset->add_option("task", task_name, "Task name")->required();
-  reset->add_option("--seed", seed, "Env seed")->required();
+  bool step0 = false;
+  auto* reset = app.add_subcommand(
+      "reset",
+      "Print the scenario JSON of a fresh episode of a task, or the step-0 "
+      "line (observations, masks, discounts, state) of a scenario file");
+  reset
+      ->add_option("task", task_name,
+                   "Task name, or a scenario JSON file ('-' = stdin)")
+      ->required();
+  auto* reset_seed =
+      reset->add_option("--seed", seed, "Env seed (required for a task)");
   reset->add_option("--instance", instance, "Env instance (RNG stream)");
+  reset->add_flag("--step0", step0,
+                  "For a task: print the step-0 line instead of the scenario "
+                  "(a scenario file always prints it)");
 
-  std::string scenario_path, actions;
-  auto* step =
-      app.add_subcommand("step", "Step a scenario; one JSON line per step");
+  std::string scenario_path;
+  StepFlags step_flags;
+  auto* step = app.add_subcommand(
+      "step",
+      "Step a scenario; one JSON line per step (state, observations, masks, "
+      "rewards, discounts, step_type; SMAX: enemy actions and observations)");
   step->add_option("scenario", scenario_path,
                    "Scenario JSON file ('-' = stdin)")
       ->required();
-  step->add_option("--actions", actions,
+  step->add_option("--actions", step_flags.actions,
                    "Actions per step: \"a0,a1,...;a0,a1,...\"")
       ->required();
+  step->add_flag("--unmasked", step_flags.unmasked,
+                 "Apply actions the mask forbids, with the original env's "
+                 "semantics (docs/scenario-json.md, 'Unmasked actions')");
+  step->add_option("--enemy-actions", step_flags.enemy_actions,
+                   "SMAX: enemy actions per step, \"e0,e1,...;...\" (0-3 "
+                   "move, 4 stop, 5+k attack ally N-1-k, h = heuristic); "
+                   "default: the heuristic for every enemy");
 
   std::string policy = "expert";
   int episodes = 10, threads = 1;
@@ -673,8 +793,10 @@ int Main(int argc, char** argv) {
   try {
     if (*list) status = CmdList(env_filter, split_filter, format);
     if (*describe) status = CmdDescribe(task_name);
-    if (*reset) status = CmdReset(task_name, seed, instance);
-    if (*step) status = CmdStep(scenario_path, actions);
+    if (*reset)
+      status =
+          CmdReset(task_name, reset_seed->count() > 0, seed, instance, step0);
+    if (*step) status = CmdStep(scenario_path, step_flags);
     if (*rollout)
       status = CmdRollout(task_name, policy, episodes, seed, threads, format);
     if (*render)

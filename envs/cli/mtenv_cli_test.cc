@@ -175,6 +175,112 @@ TEST_F(MtenvTest, BadInputFailsWithOneLineAndExit2) {
   EXPECT_THAT(policy.err, HasSubstr("quality=Q"));
 }
 
+// Issue 20: any valid config (a custom RWARE layout), the step-0 line,
+// discounts and step types, --unmasked, SMAX's enemy side. The doc examples
+// (scenario_docs_test) show the outputs; these pin the flags' edges.
+TEST_F(MtenvTest, StepZeroDiscountsAndStepTypes) {
+  CmdRun task0 = Mtenv("reset lbf/8x8-2p-2f --seed 3 --step0");
+  ASSERT_EQ(task0.code, 0) << task0.err;
+  json first = json::parse(task0.out);
+  EXPECT_EQ(first["step_type"], "first");
+  EXPECT_EQ(first["step"], 0);
+  EXPECT_EQ(first["observations"].size(), 2u);
+  EXPECT_EQ(first["masks"][0].size(), 6u);
+  EXPECT_EQ(first["discounts"], json({1.0, 1.0}));
+  CmdRun plain = Mtenv("reset lbf/8x8-2p-2f --seed 3");
+  CmdRun again = Mtenv("reset " + Write("r.json", plain.out));
+  ASSERT_EQ(again.code, 0) << again.err;
+  EXPECT_EQ(json::parse(again.out), first) << "scenario and task step 0 agree";
+  // A custom RWARE layout (no registered task has it) runs to its time
+  // limit: truncated, LAST, discount 0 (Jumanji reports a termination).
+  const json rware = {
+      {"family", "rware"},
+      {"config",
+       {{"shelf_rows", 1},
+        {"shelf_columns", 3},
+        {"column_height", 2},
+        {"num_agents", 2},
+        {"request_queue_size", 4},
+        {"time_limit", 2}}},
+      {"state",
+       {{"step_count", 0},
+        {"agents",
+         {{{"pos", {3, 4}}, {"dir", 2}}, {{"pos", {0, 0}}, {"dir", 1}}}},
+        {"request_queue", {1, 2, 6, 7}}}}};
+  CmdRun r = Mtenv("step " + Write("rw.json", rware.dump()) +
+                   " --actions \"0,0;0,0\"");
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::vector<std::string> lines =
+      absl::StrSplit(r.out, '\n', absl::SkipEmpty());
+  ASSERT_EQ(lines.size(), 2u);
+  json mid = json::parse(lines[0]), last = json::parse(lines[1]);
+  EXPECT_EQ(mid["step_type"], "mid");
+  EXPECT_EQ(mid["discounts"], json({1.0, 1.0}));
+  EXPECT_EQ(last["step_type"], "last");
+  EXPECT_EQ(last["truncated"], true);
+  EXPECT_EQ(last["discounts"], json({0.0, 0.0}));
+  EXPECT_EQ(mid["observations"][0].size(), 66u);
+  CmdRun no_seed = Mtenv("reset lbf/8x8-2p-2f --step0");
+  EXPECT_EQ(no_seed.code, 2);
+  EXPECT_THAT(no_seed.err, HasSubstr("--seed is required"));
+}
+
+TEST_F(MtenvTest, UnmaskedAndEnemyActionFlags) {
+  const json lbf = {{"family", "lbf"},
+                    {"config", {{"grid_size", 5}}},
+                    {"state",
+                     {{"agents",
+                       {{{"row", 0}, {"col", 0}, {"level", 1}},
+                        {{"row", 4}, {"col", 4}, {"level", 1}}}},
+                      {"foods", {{{"row", 2}, {"col", 2}, {"level", 2}}}}}}};
+  const std::string path = Write("l.json", lbf.dump());
+  // UP from row 0 is masked; unmasked it leaves the agent in place.
+  CmdRun up = Mtenv("step " + path + " --actions \"1,0\" --unmasked");
+  ASSERT_EQ(up.code, 0) << up.err;
+  json line = json::parse(up.out);
+  EXPECT_EQ(line["scenario"]["state"]["agents"][0]["row"], 0);
+  EXPECT_EQ(line["scenario"]["state"]["agents"][0]["col"], 0);
+  CmdRun range = Mtenv("step " + path + " --actions \"6,0\" --unmasked");
+  EXPECT_EQ(range.code, 2);
+  EXPECT_THAT(range.err, HasSubstr("out of range [0, 5]"));
+  CmdRun not_smax =
+      Mtenv("step " + path + " --actions \"0,0\" --enemy-actions \"1\"");
+  EXPECT_EQ(not_smax.code, 2);
+  EXPECT_THAT(not_smax.err, HasSubstr("only SMAX scenarios have enemies"));
+  const json smax = {{"family", "smax"},
+                     {"task", "smax/3m"},
+                     {"config", {{"num_allies", 1}, {"num_enemies", 2}}},
+                     {"state",
+                      {{"units",
+                        {{{"pos", {10.0, 16.0}}, {"health", 45}},
+                         {{"pos", {13.0, 16.0}}, {"health", 45}},
+                         {{"pos", {20.0, 16.0}}, {"health", 45}}}}}}};
+  const std::string s = Write("s.json", smax.dump());
+  // "task" is accepted (informative) and must be a registered SMAX task.
+  CmdRun with_task = Mtenv("step " + s + " --actions 4");
+  EXPECT_EQ(with_task.code, 0) << with_task.err;
+  // Enemy 0 attacks the only ally (5 + 0 = ally N-1-0, in range at 3);
+  // enemy 1 is left to the heuristic ('h').
+  CmdRun e = Mtenv("step " + s + " --actions 4 --enemy-actions \"5,h\"");
+  ASSERT_EQ(e.code, 0) << e.err;
+  json el = json::parse(e.out);
+  ASSERT_EQ(el["enemy_actions"].size(), 2u);
+  EXPECT_EQ(el["enemy_actions"][0], 5);
+  EXPECT_LT(el["scenario"]["state"]["units"][0]["health"].get<double>(), 45.0);
+  EXPECT_EQ(el["enemy_observations"].size(), 2u);
+  EXPECT_EQ(el["enemy_observations"][0].size(), 13u * 2 + 10);
+  CmdRun stop = Mtenv("step " + s + " --actions 4 --enemy-actions \"4,4\"");
+  ASSERT_EQ(stop.code, 0) << stop.err;
+  EXPECT_EQ(json::parse(stop.out)["scenario"]["state"]["units"][0]["health"],
+            45.0);
+  CmdRun bad = Mtenv("step " + s + " --actions 4 --enemy-actions \"7,h\"");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_THAT(bad.err, HasSubstr("action 7 of enemy 0 is out of range [0, 5]"));
+  CmdRun count = Mtenv("step " + s + " --actions \"4;4\" --enemy-actions 4,4");
+  EXPECT_EQ(count.code, 2);
+  EXPECT_THAT(count.err, HasSubstr("1 steps given, --actions has 2"));
+}
+
 TEST_F(MtenvTest, RenderRolloutAndExpertTable) {
   CmdRun reset = Mtenv("reset lbf/8x8-2p-2f --seed 3");
   ASSERT_EQ(reset.code, 0);

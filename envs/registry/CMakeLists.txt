@@ -2,9 +2,9 @@
 # Families land independently; each one found is linked and announced to
 # registry.cc with MTMARL_HAVE_<FAMILY>.
 mtmarl_cc_library(NAME mtmarl_envs
-  SRCS registry.cc
-  HDRS registry.h
-  DEPS mtmarl_envs_core absl::strings)
+  SRCS registry.cc scenario_env.cc
+  HDRS registry.h scenario_env.h
+  DEPS mtmarl_envs_core mtmarl_common absl::strings)
 set(built_families "")
 foreach(family lbf rware connector smax)
   if(TARGET mtmarl_envs_${family})
