@@ -14,3 +14,7 @@ mtmarl_cc_binary(NAME mtenv
 
 mtmarl_cc_test(NAME mtenv_cli_test SRCS mtenv_cli_test.cc DEPS mtmarl_envs
   LABELS integration NEEDS mtenv)
+# Every example of docs/scenario-json*.md, run and checked against its shown
+# output (docs/scenario-json.md, 'The examples are tested').
+mtmarl_cc_test(NAME scenario_docs_test SRCS scenario_docs_test.cc DEPS mtmarl_common
+  LABELS integration NEEDS mtenv)
