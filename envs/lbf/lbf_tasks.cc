@@ -32,6 +32,13 @@ Task MakeLbfTask(const std::string& scenario, Split split,
   return t;
 }
 
+Task GridObservationTask(const Task& task) {
+  absl::StatusOr<LbfConfig> c = LbfConfigFromJson(task.config);
+  MT_CHECK(task.family == "lbf" && c.ok()) << task.name;
+  c->grid_observation = true;
+  return MakeLbfTask(absl::StrCat(task.scenario, "-grid"), task.split, *c);
+}
+
 }  // namespace lbf
 
 std::vector<Task> LbfTasks() {

@@ -21,6 +21,11 @@ namespace lbf {
 // The Task for one config (used by LbfTasks, tests and tools).
 Task MakeLbfTask(const std::string& scenario, Split split,
                  const LbfConfig& config);
+// The same task with LbfConfig::grid_observation on, named
+// "lbf/<scenario>-grid" (not registered: the registry keeps the paper's
+// tasks). A FamilyLayout over such tasks pads rows to N_max + 3 (2 fov + 1)^2.
+// REQUIRES task.family == "lbf".
+Task GridObservationTask(const Task& task);
 }  // namespace lbf
 
 }  // namespace mtmarl::envs

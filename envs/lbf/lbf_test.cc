@@ -652,11 +652,9 @@ TEST(LbfGridObservationTest, OffByDefaultAndAbsentFromTheConfigJson) {
 // to N_max + 3 S^2 and VecEnv's padded writes equal the raw envs'.
 TEST(LbfGridObservationTest, FamilyLayoutAndVecEnvUseTheGridWidth) {
   std::vector<Task> tasks;
-  for (const Task& t : LbfTasks()) {
-    LbfConfig c = LbfConfigFromJson(t.config).value();
-    c.grid_observation = true;
-    tasks.push_back(MakeLbfTask(t.scenario + "-grid", t.split, c));
-  }
+  for (const Task& t : LbfTasks()) tasks.push_back(GridObservationTask(t));
+  EXPECT_EQ(tasks[0].name, LbfTasks()[0].name + "-grid");
+  EXPECT_EQ(tasks[0].spec.obs_dim, 75);
   std::vector<const Task*> ptrs;
   int max_agents = 0;
   for (const Task& t : tasks) {

@@ -20,6 +20,7 @@ endforeach()
 string(JOIN "," built_families_csv ${built_families})
 
 mtmarl_cc_test(NAME registry_test SRCS registry_test.cc DEPS mtmarl_envs)
+mtmarl_cc_test(NAME scenario_env_test SRCS scenario_env_test.cc DEPS mtmarl_envs)
 # The generic conformance suite over every registered task.
 mtmarl_cc_test(NAME conformance_test SRCS conformance_test.cc DEPS mtmarl_envs TIMEOUT 900)
 foreach(test registry_test conformance_test)
