@@ -27,9 +27,9 @@ absl::StatusOr<std::unique_ptr<Env>> CreateEnvFromScenario(
     const nlohmann::json& scenario);
 
 // Per-agent discount of the last transition as the original environment
-// reports it (docs/scenario-json.md, 'Step output'): LBF and RWARE (Jumanji)
-// 0 for every agent once the episode ended, time limit included, else 1;
-// Connector (Jumanji) 0 for all at the end, else 1 - done_k; SMAX (JaxMARL
+// reports it (docs/scenario-json.md, 'mtenv on scenarios'): LBF and RWARE
+// (Jumanji) 0 for every agent once the episode ended, time limit included, else
+// 1; Connector (Jumanji) 0 for all at the end, else 1 - done_k; SMAX (JaxMARL
 // dones, Mava's discount) 0 for a dead ally or at the end, else 1. REQUIRES
 // out.size() == num_agents.
 void WriteUpstreamDiscounts(const Env& env, absl::Span<float> out);
