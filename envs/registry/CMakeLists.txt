@@ -2,9 +2,9 @@
 # Families land independently; each one found is linked and announced to
 # registry.cc with MTMARL_HAVE_<FAMILY>.
 mtmarl_cc_library(NAME mtmarl_envs
-  SRCS registry.cc
-  HDRS registry.h
-  DEPS mtmarl_envs_core absl::strings)
+  SRCS registry.cc scenario_env.cc
+  HDRS registry.h scenario_env.h
+  DEPS mtmarl_envs_core mtmarl_common absl::strings)
 set(built_families "")
 foreach(family lbf rware connector smax)
   if(TARGET mtmarl_envs_${family})
@@ -20,6 +20,7 @@ endforeach()
 string(JOIN "," built_families_csv ${built_families})
 
 mtmarl_cc_test(NAME registry_test SRCS registry_test.cc DEPS mtmarl_envs)
+mtmarl_cc_test(NAME scenario_env_test SRCS scenario_env_test.cc DEPS mtmarl_envs)
 # The generic conformance suite over every registered task.
 mtmarl_cc_test(NAME conformance_test SRCS conformance_test.cc DEPS mtmarl_envs TIMEOUT 900)
 foreach(test registry_test conformance_test)
