@@ -8,7 +8,7 @@
 #   mtmarl_coverage        envs/coverage/  proxy coverage over task descriptors
 #   mtmarl_proto           proto/          gRPC + Protobuf API (mtmarl.v1)
 #   mtmarl_data            worker/data/    offline datasets: collection, Zarr store, sampler
-#   mtmarl_model, mtmarl_algos, mtmarl_trainer, mtmarl_eval, mtmarl_train
+#   mtmarl_model, mtmarl_algos, mtmarl_checkpoint, mtmarl_trainer, mtmarl_eval, mtmarl_train
 #                          worker/         LibTorch training core (network, losses, trainer,
 #                                          evaluator, training runs)
 #   mtmarl_worker_process  worker/process/ mtworker's lease loop and cache

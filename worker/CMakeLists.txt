@@ -3,7 +3,7 @@
 # the LibTorch ones only when MTMARL_WITH_TORCH is on.
 set(MTMARL_WORKER_DIRS runtime data)
 if(MTMARL_WITH_TORCH)
-  list(APPEND MTMARL_WORKER_DIRS model algos train eval cli)
+  list(APPEND MTMARL_WORKER_DIRS model algos checkpoint train eval cli)
   if(NOT MTMARL_TRAINING_CORE_ONLY)
     list(APPEND MTMARL_WORKER_DIRS process)
   endif()

@@ -3,7 +3,7 @@ find_package(CLI11 REQUIRED)
 mtmarl_cc_library(NAME mtmarl_eval TORCH
   SRCS evaluator.cc
   HDRS evaluator.h
-  DEPS mtmarl_trainer mtmarl_algos mtmarl_model mtmarl_envs mtmarl_data_store
+  DEPS mtmarl_checkpoint mtmarl_algos mtmarl_model mtmarl_envs mtmarl_data_store
        mtmarl_common)
 
 mtmarl_cc_binary(NAME mteval TORCH SRCS mteval.cc

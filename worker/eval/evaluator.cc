@@ -12,9 +12,9 @@
 #include "envs/core/vec_env.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/model/sable.h"
 #include "worker/model/sable_exec.h"
-#include "worker/train/trainer.h"
 
 namespace mtmarl::eval {
 
@@ -356,47 +356,50 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
 }
 
 absl::StatusOr<envs::FamilyLayout> LayoutFromMeta(const nlohmann::json& meta) {
-  if (!meta.contains(kMetaLayoutTasks) || !meta[kMetaLayoutTasks].is_array()) {
+  if (!meta.contains(checkpoint::kMetaLayoutTasks) ||
+      !meta[checkpoint::kMetaLayoutTasks].is_array()) {
     return absl::InvalidArgumentError(
         "checkpoint meta has no 'layout_tasks' (not written by RunTraining)");
   }
   std::vector<const envs::Task*> tasks;
-  for (const auto& name : meta[kMetaLayoutTasks]) {
+  for (const auto& name : meta[checkpoint::kMetaLayoutTasks]) {
     ASSIGN_OR_RETURN(const envs::Task* t,
                      envs::FindTask(name.get<std::string>()));
     tasks.push_back(t);
   }
-  return envs::FamilyLayout::Create(tasks, meta.value(kMetaWithAgentId, true));
+  return envs::FamilyLayout::Create(
+      tasks, meta.value(checkpoint::kMetaWithAgentId, true));
 }
 
 absl::StatusOr<EvalReport> EvaluateCheckpoint(
     const EvalJobConfig& config, const ProgressCallback& progress) {
   try {
-    train::CheckpointInfo info;
-    ASSIGN_OR_RETURN(auto net, train::LoadModelFromCheckpoint(
+    checkpoint::CheckpointInfo info;
+    ASSIGN_OR_RETURN(auto net, checkpoint::LoadModelFromCheckpoint(
                                    config.checkpoint, config.device, &info));
     ASSIGN_OR_RETURN(envs::FamilyLayout layout, LayoutFromMeta(info.meta));
     ASSIGN_OR_RETURN(
         algos::ActionRule rule,
         ResolveActionRule(config.options.selection, info.algorithm.kind));
     std::vector<std::string> names = config.tasks;
-    if (names.empty() && info.meta.contains(kMetaTrainTasks)) {
-      names = info.meta[kMetaTrainTasks].get<std::vector<std::string>>();
+    if (names.empty() && info.meta.contains(checkpoint::kMetaTrainTasks)) {
+      names = info.meta[checkpoint::kMetaTrainTasks]
+                  .get<std::vector<std::string>>();
     }
     if (names.empty())
       return absl::InvalidArgumentError("no tasks to evaluate");
     std::map<std::string, double> refs;
-    if (info.meta.contains(kMetaReferenceReturns)) {
-      refs =
-          info.meta[kMetaReferenceReturns].get<std::map<std::string, double>>();
+    if (info.meta.contains(checkpoint::kMetaReferenceReturns)) {
+      refs = info.meta[checkpoint::kMetaReferenceReturns]
+                 .get<std::map<std::string, double>>();
     }
     for (const auto& [k, v] : config.reference_returns) refs[k] = v;
     EvalOptions options = config.options;
-    if (info.meta.contains(kMetaObsStandardisation)) {
-      ASSIGN_OR_RETURN(
-          options.obs_standardisation,
-          data::ObsStandardisation::FromJson(info.meta[kMetaObsStandardisation],
-                                             layout.obs_width()));
+    if (info.meta.contains(checkpoint::kMetaObsStandardisation)) {
+      ASSIGN_OR_RETURN(options.obs_standardisation,
+                       data::ObsStandardisation::FromJson(
+                           info.meta[checkpoint::kMetaObsStandardisation],
+                           layout.obs_width()));
     }
     // Every reference is checked before any episode runs (no partial report).
     for (const std::string& name : names) {

@@ -63,8 +63,8 @@ struct EvalOptions {
   // (always used on other devices); kept for tests and benchmarks.
   bool fast_cpu_path = true;
   // z-scores of the training datasets (checkpoint meta
-  // kMetaObsStandardisation), applied to the real agents' observation rows
-  // before the network sees them; empty = off.
+  // checkpoint::kMetaObsStandardisation), applied to the real agents'
+  // observation rows before the network sees them; empty = off.
   data::ObsStandardisation obs_standardisation;
 };
 
@@ -130,16 +130,8 @@ nlohmann::json TaskEvalResultToJson(const TaskEvalResult& r,
 nlohmann::json EvalReportToJson(const EvalReport& report,
                                 bool with_episodes = false);
 
-// The checkpoint meta keys RunTraining writes and EvaluateCheckpoint reads.
-inline constexpr char kMetaFamily[] = "family";
-inline constexpr char kMetaLayoutTasks[] = "layout_tasks";
-inline constexpr char kMetaWithAgentId[] = "with_agent_id";
-inline constexpr char kMetaTrainTasks[] = "train_tasks";
-inline constexpr char kMetaReferenceReturns[] = "reference_returns";
-// {"mean": [...], "std": [...]} when trained with standardise_obs.
-inline constexpr char kMetaObsStandardisation[] = "obs_standardisation";
-
-// Rebuilds the family layout recorded in a checkpoint's meta.
+// Rebuilds the family layout recorded in a checkpoint's meta
+// (checkpoint::kMetaLayoutTasks, kMetaWithAgentId).
 absl::StatusOr<envs::FamilyLayout> LayoutFromMeta(const nlohmann::json& meta);
 
 }  // namespace mtmarl::eval

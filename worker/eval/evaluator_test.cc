@@ -10,6 +10,7 @@
 #include "common/status_matchers.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/model/sable.h"
 #include "worker/train/run_training.h"
 #include "worker/train/trainer.h"
@@ -112,11 +113,11 @@ TEST(EvaluatorTest, EvaluateCheckpointEndToEndAndBadInput) {
   opts.out_dir = dir;
   nlohmann::json names = nlohmann::json::array();
   for (const auto* t : layout.tasks()) names.push_back(t->name);
-  opts.meta = {{kMetaFamily, "lbf"},
-               {kMetaLayoutTasks, names},
-               {kMetaWithAgentId, true},
-               {kMetaTrainTasks, {"lbf/8x8-2p-2f"}},
-               {kMetaReferenceReturns, {{"lbf/8x8-2p-2f", 0.25}}}};
+  opts.meta = {{checkpoint::kMetaFamily, "lbf"},
+               {checkpoint::kMetaLayoutTasks, names},
+               {checkpoint::kMetaWithAgentId, true},
+               {checkpoint::kMetaTrainTasks, {"lbf/8x8-2p-2f"}},
+               {checkpoint::kMetaReferenceReturns, {{"lbf/8x8-2p-2f", 0.25}}}};
   ASSERT_OK_AND_ASSIGN(auto trainer, train::Trainer::Create(opts, nullptr));
   ASSERT_OK(trainer->SaveCheckpoint(dir + "/best.pt"));
 
@@ -185,10 +186,10 @@ TEST(EvaluatorTest, NonPositiveReferenceReturnsAreRefusedNamingTheTask) {
   to.train.device = "cpu";
   nlohmann::json names = nlohmann::json::array();
   for (const auto* t : layout.tasks()) names.push_back(t->name);
-  to.meta = {{kMetaFamily, "lbf"},
-             {kMetaLayoutTasks, names},
-             {kMetaWithAgentId, false},
-             {kMetaTrainTasks, {"lbf/8x8-2p-2f"}}};
+  to.meta = {{checkpoint::kMetaFamily, "lbf"},
+             {checkpoint::kMetaLayoutTasks, names},
+             {checkpoint::kMetaWithAgentId, false},
+             {checkpoint::kMetaTrainTasks, {"lbf/8x8-2p-2f"}}};
   ASSERT_OK_AND_ASSIGN(auto trainer, train::Trainer::Create(to, nullptr));
   ASSERT_OK(trainer->SaveCheckpoint(dir + "/best.pt"));
   EvalJobConfig cfg;

@@ -10,6 +10,7 @@
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/data/collect.h"
 #include "worker/data/obs_standardise.h"
 #include "worker/eval/evaluator.h"
@@ -98,18 +99,18 @@ TEST_P(SamplerResumeTest, ResumeIsBitIdentical) {
   TrainJobConfig first = Job(kind, *root_ + "/resumed-" + tag, data_dir, k);
   ASSERT_OK_AND_ASSIGN(TrainResult f, RunTraining(first, nullptr, StopToken()));
   EXPECT_EQ(f.steps, k);
-  ASSERT_OK_AND_ASSIGN(
-      auto at_k, LoadModelFromCheckpoint(f.last_checkpoint, "cpu", nullptr));
+  ASSERT_OK_AND_ASSIGN(auto at_k, checkpoint::LoadModelFromCheckpoint(
+                                      f.last_checkpoint, "cpu", nullptr));
   TrainJobConfig rest = first;
   rest.train.num_updates = n;
   ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(rest, nullptr, StopToken()));
   EXPECT_EQ(r.steps, n);
 
-  CheckpointInfo si, ri;
-  ASSERT_OK_AND_ASSIGN(auto ws,
-                       LoadModelFromCheckpoint(s.last_checkpoint, "cpu", &si));
-  ASSERT_OK_AND_ASSIGN(auto wr,
-                       LoadModelFromCheckpoint(r.last_checkpoint, "cpu", &ri));
+  checkpoint::CheckpointInfo si, ri;
+  ASSERT_OK_AND_ASSIGN(auto ws, checkpoint::LoadModelFromCheckpoint(
+                                    s.last_checkpoint, "cpu", &si));
+  ASSERT_OK_AND_ASSIGN(auto wr, checkpoint::LoadModelFromCheckpoint(
+                                    r.last_checkpoint, "cpu", &ri));
   EXPECT_EQ(si.step, n);
   EXPECT_EQ(ri.step, n);
   ExpectSameWeights(*ws, *wr);
@@ -135,14 +136,14 @@ TEST_F(SamplerResumeTest, ObsStandardisationIsStoredAndAppliedAtEvaluation) {
             *root_ + "/data", 2);
     cfg.standardise_obs = on;
     ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(cfg, nullptr, StopToken()));
-    ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
-                         ReadCheckpointInfo(r.last_checkpoint));
-    EXPECT_EQ(info.meta.contains(eval::kMetaObsStandardisation), on);
+    ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo info,
+                         checkpoint::ReadCheckpointInfo(r.last_checkpoint));
+    EXPECT_EQ(info.meta.contains(checkpoint::kMetaObsStandardisation), on);
     if (on) {
-      ASSERT_OK_AND_ASSIGN(
-          data::ObsStandardisation st,
-          data::ObsStandardisation::FromJson(
-              info.meta[eval::kMetaObsStandardisation], info.model.obs_width));
+      ASSERT_OK_AND_ASSIGN(data::ObsStandardisation st,
+                           data::ObsStandardisation::FromJson(
+                               info.meta[checkpoint::kMetaObsStandardisation],
+                               info.model.obs_width));
       // LBF's features vary: not the identity.
       bool moved = false;
       for (int f = 0; f < st.width(); ++f)

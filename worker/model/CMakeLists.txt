@@ -5,8 +5,8 @@ mtmarl_cc_library(NAME mtmarl_model_config
   DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json)
 
 mtmarl_cc_library(NAME mtmarl_model TORCH
-  SRCS retention.cc sable.cc sable_exec.cc
-  HDRS retention.h sable.h sable_exec.h
+  SRCS device.cc retention.cc sable.cc sable_exec.cc
+  HDRS device.h retention.h sable.h sable_exec.h
   DEPS mtmarl_model_config mtmarl_common absl::statusor absl::strings)
 
 # The executor's element-wise loops vectorise only without FP-trap semantics.

@@ -1,4 +1,5 @@
-# worker/train: trainer, checkpoints, job config, RunTraining, mttrain.
+# worker/train: trainer, job config, RunTraining, mttrain (the checkpoint
+# format is worker/checkpoint's).
 find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
 mtmarl_cc_library(NAME mtmarl_train_config
@@ -10,7 +11,8 @@ mtmarl_cc_library(NAME mtmarl_train_config
 mtmarl_cc_library(NAME mtmarl_trainer TORCH
   SRCS trainer.cc
   HDRS trainer.h toy_source.h
-  DEPS mtmarl_algos mtmarl_model mtmarl_train_config mtmarl_common)
+  DEPS mtmarl_checkpoint mtmarl_algos mtmarl_model mtmarl_train_config
+       mtmarl_common)
 
 mtmarl_cc_test(NAME trainer_test TORCH SRCS trainer_test.cc DEPS mtmarl_trainer)
 mtmarl_cc_test(NAME learning_test TORCH SRCS learning_test.cc DEPS mtmarl_trainer)

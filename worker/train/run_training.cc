@@ -10,8 +10,10 @@
 #include "common/status_macros.h"
 #include "envs/registry/registry.h"
 #include "worker/algos/algorithm.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/data/sampler.h"
 #include "worker/eval/evaluator.h"
+#include "worker/model/device.h"
 #include "worker/model/sable.h"
 
 namespace mtmarl::train {
@@ -138,17 +140,17 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
   for (const envs::Task* t : layout.tasks()) layout_names.push_back(t->name);
   nlohmann::json train_names = nlohmann::json::array();
   for (const envs::Task* t : tasks) train_names.push_back(t->name);
-  opts.meta = {{eval::kMetaFamily, config.env},
-               {eval::kMetaLayoutTasks, layout_names},
-               {eval::kMetaWithAgentId, config.with_agent_id},
-               {eval::kMetaTrainTasks, train_names},
-               {eval::kMetaReferenceReturns, config.reference_returns},
-               {"dataset_dirs", config.dataset_dirs},
+  opts.meta = {{checkpoint::kMetaFamily, config.env},
+               {checkpoint::kMetaLayoutTasks, layout_names},
+               {checkpoint::kMetaWithAgentId, config.with_agent_id},
+               {checkpoint::kMetaTrainTasks, train_names},
+               {checkpoint::kMetaReferenceReturns, config.reference_returns},
+               {checkpoint::kMetaDatasetDirs, config.dataset_dirs},
                // Which code trained it, where (docs/architecture.md
                // "Provenance").
-               {"provenance", BuildProvenance().ToJson()}};
-  ASSIGN_OR_RETURN(opts.meta["provenance"]["device"],
-                   ResolveDevice(config.train.device));
+               {checkpoint::kMetaProvenance, BuildProvenance().ToJson()}};
+  ASSIGN_OR_RETURN(opts.meta[checkpoint::kMetaProvenance]["device"],
+                   model::ResolveDevice(config.train.device));
 
   std::unique_ptr<BatchSource> source;
   data::ObsStandardisation standardise;
@@ -189,7 +191,7 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
                        data::Sampler::Create(raw, config.dataset_dirs));
       ASSIGN_OR_RETURN(standardise, stats_sampler->ComputeObsStandardisation());
       sc.obs_standardisation = standardise;
-      opts.meta[eval::kMetaObsStandardisation] = standardise.ToJson();
+      opts.meta[checkpoint::kMetaObsStandardisation] = standardise.ToJson();
     }
     ASSIGN_OR_RETURN(auto sampler,
                      data::Sampler::Create(sc, config.dataset_dirs));
@@ -204,7 +206,8 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
   }
 
   ASSIGN_OR_RETURN(auto trainer, Trainer::Create(opts, source.get()));
-  const std::string latest = config.out_dir + "/" + kLatestCheckpoint;
+  const std::string latest =
+      config.out_dir + "/" + checkpoint::kLatestCheckpoint;
   if (run.resume && std::filesystem::exists(latest)) {
     RETURN_IF_ERROR(trainer->LoadCheckpoint(latest));
     MT_LOG(INFO) << "resumed from " << latest << " at update "

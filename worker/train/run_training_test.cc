@@ -11,6 +11,7 @@
 #include "common/provenance.h"
 #include "common/rng.h"
 #include "common/status_matchers.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/eval/evaluator.h"
 #include "worker/model/sable.h"
 
@@ -80,8 +81,8 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
                        RunTraining(cfg, on_metrics, StopToken(), run));
   EXPECT_EQ(r.steps, 4);
   // The checkpoint file names the code that trained it.
-  ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
-                       ReadCheckpointInfo(r.best_checkpoint));
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo info,
+                       checkpoint::ReadCheckpointInfo(r.best_checkpoint));
   EXPECT_EQ(info.meta["provenance"].value("commit", ""),
             BuildProvenance().commit);
   EXPECT_FALSE(info.meta["provenance"].value("compiler", "").empty());
@@ -128,7 +129,8 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
       RunTraining(bad, nullptr, StopToken(), run).status(),
       ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
                                   ::testing::HasSubstr("lbf/8x8-2p-2f")));
-  EXPECT_FALSE(std::filesystem::exists(bad.out_dir + "/" + kLatestCheckpoint));
+  EXPECT_FALSE(std::filesystem::exists(bad.out_dir + "/" +
+                                       checkpoint::kLatestCheckpoint));
   bad = cfg;
   bad.out_dir = dir + "/other";
   EXPECT_THAT(

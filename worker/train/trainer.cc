@@ -8,142 +8,17 @@
 #include <map>
 
 #include "absl/strings/str_cat.h"
-#include "absl/strings/str_join.h"
 #include "common/file_util.h"
 #include "common/logging.h"
 #include "common/rng.h"
 #include "common/status_macros.h"
 #include "worker/algos/algorithm.h"
+#include "worker/model/device.h"
 #include "worker/model/sable.h"
 
 namespace mtmarl::train {
 
 namespace {
-
-constexpr char kFormat[] = "mtmarl-sable-checkpoint-v1";
-
-using TensorDict = c10::Dict<std::string, at::Tensor>;
-
-std::string ShapeString(at::IntArrayRef sizes) {
-  return absl::StrCat("[", absl::StrJoin(sizes, ", "), "]");
-}
-
-at::Tensor StringTensor(const std::string& s) {
-  auto t = torch::empty({static_cast<int64_t>(s.size())}, torch::kUInt8);
-  std::memcpy(t.data_ptr<uint8_t>(), s.data(), s.size());
-  return t;
-}
-
-std::string TensorString(const at::Tensor& t) {
-  auto c = t.contiguous();
-  return std::string(reinterpret_cast<const char*>(c.data_ptr<uint8_t>()),
-                     c.numel());
-}
-
-// Parameters then buffers, with their full dotted names.
-std::vector<std::pair<std::string, torch::Tensor>> StateTensors(
-    torch::nn::Module& m) {
-  std::vector<std::pair<std::string, torch::Tensor>> out;
-  for (const auto& p : m.named_parameters())
-    out.emplace_back(p.key(), p.value());
-  for (const auto& b : m.named_buffers()) out.emplace_back(b.key(), b.value());
-  return out;
-}
-
-void PutModule(TensorDict& dict, const std::string& prefix,
-               torch::nn::Module& m) {
-  for (auto& [name, t] : StateTensors(m)) {
-    dict.insert(prefix + name, t.detach().to(torch::kCPU).clone());
-  }
-}
-
-absl::Status GetModule(const TensorDict& dict, const std::string& prefix,
-                       torch::nn::Module& m, const std::string& file) {
-  torch::NoGradGuard no_grad;
-  size_t expected = 0;
-  for (auto& [name, t] : StateTensors(m)) {
-    ++expected;
-    const std::string key = prefix + name;
-    auto it = dict.find(key);
-    if (it == dict.end()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          file, ": checkpoint has no tensor '", key,
-          "' (this model expects shape ", ShapeString(t.sizes()),
-          "); it was written by another architecture — check embed_dim, "
-          "num_blocks, q_head and policy_head"));
-    }
-    const at::Tensor& src = it->value();
-    if (src.sizes() != t.sizes()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          file, ": tensor '", key, "' has shape ", ShapeString(src.sizes()),
-          " in the checkpoint but ", ShapeString(t.sizes()),
-          " in this model (another architecture or env family layout)"));
-    }
-    t.copy_(src);
-  }
-  size_t present = 0;
-  for (const auto& e : dict) {
-    if (e.key().rfind(prefix, 0) == 0) ++present;
-  }
-  if (present != expected) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        file, ": checkpoint holds ", present, " '", prefix,
-        "' tensors, this model has ", expected, " (another architecture)"));
-  }
-  return absl::OkStatus();
-}
-
-absl::StatusOr<TensorDict> ReadDict(const std::string& path) {
-  ASSIGN_OR_RETURN(std::string bytes, ReadFile(path));
-  try {
-    std::vector<char> data(bytes.begin(), bytes.end());
-    c10::IValue v = torch::pickle_load(data);
-    if (!v.isGenericDict()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(path, ": not a mtmarl checkpoint"));
-    }
-    TensorDict dict =
-        c10::impl::toTypedDict<std::string, at::Tensor>(v.toGenericDict());
-    auto fmt = dict.find("format");
-    if (fmt == dict.end() || TensorString(fmt->value()) != kFormat) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          path, ": not a mtmarl checkpoint (format tag missing or not ",
-          kFormat, ")"));
-    }
-    return dict;
-  } catch (const c10::Error& e) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        path, ": cannot read checkpoint: ", e.what_without_backtrace()));
-  }
-}
-
-absl::StatusOr<CheckpointInfo> InfoFromDict(const TensorDict& dict,
-                                            const std::string& path) {
-  auto it = dict.find("meta");
-  if (it == dict.end())
-    return absl::InvalidArgumentError(absl::StrCat(path, ": no meta"));
-  CheckpointInfo info;
-  nlohmann::json meta;
-  try {
-    meta = nlohmann::json::parse(TensorString(it->value()));
-  } catch (const nlohmann::json::exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(path, ": bad meta JSON: ", e.what()));
-  }
-  ASSIGN_OR_RETURN(info.model, model::ModelConfigFromJson(meta.value(
-                                   "model", nlohmann::json::object())));
-  ASSIGN_OR_RETURN(info.algorithm, algos::AlgoConfigFromJson(meta.value(
-                                       "algorithm", nlohmann::json::object())));
-  ASSIGN_OR_RETURN(info.train, TrainConfigFromJson(meta.value(
-                                   "train", nlohmann::json::object())));
-  info.meta = meta.value("meta", nlohmann::json::object());
-  info.step = dict.at("step").item<int64_t>();
-  if (dict.contains("best_step")) {
-    info.best_step = dict.at("best_step").item<int64_t>();
-    info.best_score = dict.at("best_score").item<double>();
-  }
-  return info;
-}
 
 absl::Status TorchError(const std::exception& e, const char* what) {
   const auto* c10e = dynamic_cast<const c10::Error*>(&e);
@@ -153,24 +28,6 @@ absl::Status TorchError(const std::exception& e, const char* what) {
 }
 
 }  // namespace
-
-absl::StatusOr<std::string> ResolveDevice(const std::string& requested) {
-  const bool has_cuda = torch::cuda::is_available();
-  if (requested == "auto") return std::string(has_cuda ? "cuda:0" : "cpu");
-  if (requested == "cpu") return std::string("cpu");
-  if (requested.rfind("cuda", 0) == 0) {
-    if (!has_cuda) {
-      return absl::UnavailableError(
-          absl::StrCat("device '", requested,
-                       "' requested but LibTorch reports no CUDA device (CPU "
-                       "build or no GPU); "
-                       "use --device cpu or auto"));
-    }
-    return requested == "cuda" ? std::string("cuda:0") : requested;
-  }
-  return absl::InvalidArgumentError(absl::StrCat(
-      "unknown device '", requested, "'; expected auto, cpu or cuda[:K]"));
-}
 
 struct Trainer::Impl {
   TrainerOptions options;
@@ -188,13 +45,6 @@ struct Trainer::Impl {
   Rng perm_rng;
   data::Batch batch;
   std::string last_checkpoint;
-
-  nlohmann::json MetaJson() const {
-    return {{"model", model::ModelConfigToJson(options.model)},
-            {"algorithm", algos::AlgoConfigToJson(options.algorithm)},
-            {"train", TrainConfigToJson(options.train)},
-            {"meta", options.meta}};
-  }
 
   absl::Status DoStep(Metrics* metrics) {
     RETURN_IF_ERROR(source->Next(&batch));
@@ -273,61 +123,52 @@ struct Trainer::Impl {
   }
 
   absl::Status Save(const std::string& path) {
-    TensorDict dict;
-    dict.insert("format", StringTensor(kFormat));
-    dict.insert("meta", StringTensor(MetaJson().dump()));
-    dict.insert("step", torch::tensor(step, torch::kInt64));
-    dict.insert("adam_step", torch::tensor(adam_step, torch::kInt64));
-    dict.insert("best_score", torch::tensor(best_score, torch::kFloat64));
-    dict.insert("best_step", torch::tensor(best_step, torch::kInt64));
-    dict.insert("perm_rng", StringTensor(perm_rng.SerializeState()));
-    dict.insert("source_state",
-                StringTensor(source ? source->SaveState() : ""));
-    PutModule(dict, "model/", *online);
-    if (!target.is_empty()) PutModule(dict, "target/", *target);
+    checkpoint::CheckpointInfo info;
+    info.model = options.model;
+    info.algorithm = options.algorithm;
+    info.train = options.train;
+    info.meta = options.meta;
+    info.step = step;
+    info.best_step = best_step;
+    info.best_score = best_score;
+    checkpoint::ResumeState resume;
+    resume.adam_step = adam_step;
+    resume.perm_rng = perm_rng.SerializeState();
+    resume.source_state = source ? source->SaveState() : "";
+    checkpoint::CheckpointWriter writer(info, resume);
+    writer.AddModule("model/", *online);
+    if (!target.is_empty()) writer.AddModule("target/", *target);
     for (size_t i = 0; i < params.size(); ++i) {
-      dict.insert("adam_m/" + params[i].first,
-                  adam_m[i].to(torch::kCPU).clone());
-      dict.insert("adam_v/" + params[i].first,
-                  adam_v[i].to(torch::kCPU).clone());
+      writer.AddAdamMoments(params[i].first, adam_m[i], adam_v[i]);
     }
-    std::vector<char> bytes = torch::pickle_save(c10::IValue(dict));
-    RETURN_IF_ERROR(
-        WriteFileAtomic(path, absl::string_view(bytes.data(), bytes.size())));
-    return absl::OkStatus();
+    return writer.Write(path);
   }
 
   absl::Status Load(const std::string& path) {
-    ASSIGN_OR_RETURN(TensorDict dict, ReadDict(path));
-    ASSIGN_OR_RETURN(CheckpointInfo info, InfoFromDict(dict, path));
+    ASSIGN_OR_RETURN(std::unique_ptr<checkpoint::CheckpointReader> reader,
+                     checkpoint::CheckpointReader::Open(path));
+    const checkpoint::CheckpointInfo& info = reader->info();
     if (info.algorithm.kind != options.algorithm.kind) {
       return absl::InvalidArgumentError(absl::StrCat(
           path, ": checkpoint was trained with ",
           algos::AlgorithmName(info.algorithm.kind), ", this trainer runs ",
           algos::AlgorithmName(options.algorithm.kind)));
     }
-    RETURN_IF_ERROR(GetModule(dict, "model/", *online, path));
+    RETURN_IF_ERROR(reader->LoadModule("model/", *online));
     if (!target.is_empty())
-      RETURN_IF_ERROR(GetModule(dict, "target/", *target, path));
-    torch::NoGradGuard no_grad;
+      RETURN_IF_ERROR(reader->LoadModule("target/", *target));
     for (size_t i = 0; i < params.size(); ++i) {
-      auto m = dict.find("adam_m/" + params[i].first);
-      auto v = dict.find("adam_v/" + params[i].first);
-      if (m == dict.end() || v == dict.end()) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            path, ": no optimiser state for '", params[i].first, "'"));
-      }
-      adam_m[i].copy_(m->value());
-      adam_v[i].copy_(v->value());
-    }
-    step = dict.at("step").item<int64_t>();
-    adam_step = dict.at("adam_step").item<int64_t>();
-    best_score = dict.at("best_score").item<double>();
-    best_step = dict.at("best_step").item<int64_t>();
-    RETURN_IF_ERROR(perm_rng.RestoreState(TensorString(dict.at("perm_rng"))));
-    if (source != nullptr) {
       RETURN_IF_ERROR(
-          source->RestoreState(TensorString(dict.at("source_state"))));
+          reader->LoadAdamMoments(params[i].first, adam_m[i], adam_v[i]));
+    }
+    ASSIGN_OR_RETURN(checkpoint::ResumeState resume, reader->resume_state());
+    step = info.step;
+    adam_step = resume.adam_step;
+    best_score = info.best_score;
+    best_step = info.best_step;
+    RETURN_IF_ERROR(perm_rng.RestoreState(resume.perm_rng));
+    if (source != nullptr) {
+      RETURN_IF_ERROR(source->RestoreState(resume.source_state));
     }
     last_checkpoint = path;
     return absl::OkStatus();
@@ -340,7 +181,8 @@ Trainer::~Trainer() = default;
 absl::StatusOr<std::unique_ptr<Trainer>> Trainer::Create(
     const TrainerOptions& options, BatchSource* source) {
   RETURN_IF_ERROR(model::ValidateModelConfig(options.model));
-  ASSIGN_OR_RETURN(std::string device, ResolveDevice(options.train.device));
+  ASSIGN_OR_RETURN(std::string device,
+                   model::ResolveDevice(options.train.device));
   std::unique_ptr<Trainer> t(new Trainer());
   Impl& im = *t->impl_;
   im.options = options;
@@ -487,32 +329,5 @@ model::SableNetImpl* Trainer::target() {
   return impl_->target.is_empty() ? nullptr : impl_->target.get();
 }
 std::string Trainer::device_name() const { return impl_->device.str(); }
-
-absl::StatusOr<CheckpointInfo> ReadCheckpointInfo(const std::string& path) {
-  try {
-    ASSIGN_OR_RETURN(TensorDict dict, ReadDict(path));
-    return InfoFromDict(dict, path);
-  } catch (const std::exception& e) {
-    return TorchError(e, "reading a checkpoint");
-  }
-}
-
-absl::StatusOr<std::shared_ptr<model::SableNetImpl>> LoadModelFromCheckpoint(
-    const std::string& path, const std::string& device,
-    CheckpointInfo* info_out) {
-  try {
-    ASSIGN_OR_RETURN(TensorDict dict, ReadDict(path));
-    ASSIGN_OR_RETURN(CheckpointInfo info, InfoFromDict(dict, path));
-    RETURN_IF_ERROR(model::ValidateModelConfig(info.model));
-    ASSIGN_OR_RETURN(std::string dev, ResolveDevice(device));
-    model::SableNet net(info.model);
-    RETURN_IF_ERROR(GetModule(dict, "model/", *net, path));
-    net->to(torch::Device(dev));
-    if (info_out != nullptr) *info_out = info;
-    return net.ptr();
-  } catch (const std::exception& e) {
-    return TorchError(e, "loading a model checkpoint");
-  }
-}
 
 }  // namespace mtmarl::train

@@ -8,12 +8,8 @@
 // optimiser state; borrows the BatchSource. Not thread-safe (one training loop
 // per Trainer).
 //
-// Checkpoint contents (one file, torch pickle of a dict, written to a temp
-// file and renamed): format tag, JSON meta (model / algorithm / train configs,
-// caller meta such as the family layout), step, online and target parameters
-// and buffers, Adam moments and step count, the permutation RNG state and the
-// batch source state. Loading checks every tensor's name and shape against
-// the model and names the first mismatch.
+// Checkpoints are worker/checkpoint/checkpoint.h's format; the trainer fills
+// and restores them.
 #ifndef MTMARL_WORKER_TRAIN_TRAINER_H_
 #define MTMARL_WORKER_TRAIN_TRAINER_H_
 
@@ -28,6 +24,7 @@
 #include "absl/status/statusor.h"
 #include "nlohmann/json.hpp"
 #include "worker/algos/algo_config.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/data/batch.h"
 #include "worker/model/model_config.h"
 #include "worker/train/train_config.h"
@@ -75,7 +72,7 @@ struct TrainerOptions {
   model::ModelConfig model;  // complete (obs_width, num_actions set)
   algos::AlgoConfig algorithm;
   TrainConfig train;
-  std::string out_dir;  // checkpoint.pt (latest) and best.pt
+  std::string out_dir;  // checkpoint::kLatestCheckpoint and kBestCheckpoint
   nlohmann::json meta;  // stored verbatim in checkpoints (layout, tasks)
   // Apply algorithm.permutation in the trainer. false when the BatchSource
   // already permutes (the dataset sampler does, docs/models.md, 'Losses').
@@ -92,10 +89,6 @@ struct TrainResult {
   Metrics last_metrics;
   double seconds = 0.0;
 };
-
-// Checkpoint file names inside out_dir.
-inline constexpr char kLatestCheckpoint[] = "checkpoint.pt";
-inline constexpr char kBestCheckpoint[] = "best.pt";
 
 class Trainer {
  public:
@@ -135,26 +128,12 @@ class Trainer {
   std::unique_ptr<Impl> impl_;
 };
 
-// Resolves "auto" | "cpu" | "cuda[:K]" to a device string ("cpu", "cuda:0").
-absl::StatusOr<std::string> ResolveDevice(const std::string& requested);
-
-// A checkpoint's configs and meta, read without building a trainer.
-struct CheckpointInfo {
-  model::ModelConfig model;
-  algos::AlgoConfig algorithm;
-  TrainConfig train;
-  nlohmann::json meta;
-  int64_t step = 0;
-  // The best evaluation up to `step` (-1: none yet) and its score.
-  int64_t best_step = -1;
-  double best_score = 0.0;
-};
-absl::StatusOr<CheckpointInfo> ReadCheckpointInfo(const std::string& path);
-
-// Builds the network described by a checkpoint and loads its online weights
-// (for evaluation). `device` as for ResolveDevice.
-absl::StatusOr<std::shared_ptr<model::SableNetImpl>> LoadModelFromCheckpoint(
-    const std::string& path, const std::string& device, CheckpointInfo* info);
+// For worker/process/torch_runners.cc, which still names these through
+// train::; drop them once it names checkpoint:: (new code should).
+using checkpoint::CheckpointInfo;
+using checkpoint::kBestCheckpoint;
+using checkpoint::kLatestCheckpoint;
+using checkpoint::ReadCheckpointInfo;
 
 }  // namespace mtmarl::train
 

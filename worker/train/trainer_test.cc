@@ -10,6 +10,7 @@
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
+#include "worker/checkpoint/checkpoint.h"
 #include "worker/model/sable.h"
 #include "worker/train/toy_source.h"
 
@@ -132,13 +133,13 @@ TEST(TrainerTest, NanStopsWithClearErrorAndKeepsLastGoodCheckpoint) {
                                         HasSubstr("non-finite")));
   EXPECT_THAT(result.status().message(), HasSubstr("update 5"));
   EXPECT_THAT(result.status().message(), HasSubstr("checkpoint.pt"));
-  ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
-                       ReadCheckpointInfo(dir + "/checkpoint.pt"));
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo info,
+                       checkpoint::ReadCheckpointInfo(dir + "/checkpoint.pt"));
   EXPECT_EQ(info.step, 4);
   // The model was not touched by the bad update.
   ASSERT_OK_AND_ASSIGN(
-      auto loaded,
-      LoadModelFromCheckpoint(dir + "/checkpoint.pt", "cpu", nullptr));
+      auto loaded, checkpoint::LoadModelFromCheckpoint(dir + "/checkpoint.pt",
+                                                       "cpu", nullptr));
   EXPECT_TRUE(torch::equal(loaded->obs_proj->weight,
                            trainer->model().obs_proj->weight));
   EXPECT_FALSE(
@@ -174,8 +175,8 @@ TEST(TrainerTest, CheckpointFromAnotherArchitectureNamesTensorAndShape) {
               StatusIs(absl::StatusCode::kInvalidArgument,
                        HasSubstr("trained with oryx")));
   ASSERT_OK(WriteFileAtomic(dir + "/junk.pt", "not a checkpoint"));
-  EXPECT_FALSE(ReadCheckpointInfo(dir + "/junk.pt").ok());
-  EXPECT_FALSE(ReadCheckpointInfo(dir + "/missing.pt").ok());
+  EXPECT_FALSE(checkpoint::ReadCheckpointInfo(dir + "/junk.pt").ok());
+  EXPECT_FALSE(checkpoint::ReadCheckpointInfo(dir + "/missing.pt").ok());
 }
 
 TEST(TrainerTest, EvaluationSelectsBestCheckpointAndMetricsFlow) {
@@ -201,12 +202,12 @@ TEST(TrainerTest, EvaluationSelectsBestCheckpointAndMetricsFlow) {
   ASSERT_OK_AND_ASSIGN(TrainResult r,
                        trainer->Run(StopToken(), on_metrics, eval));
   EXPECT_EQ(r.best_step, 4);
-  ASSERT_OK_AND_ASSIGN(CheckpointInfo best,
-                       ReadCheckpointInfo(r.best_checkpoint));
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo best,
+                       checkpoint::ReadCheckpointInfo(r.best_checkpoint));
   EXPECT_EQ(best.step, 4);
   EXPECT_EQ(best.meta["note"], "test");
-  ASSERT_OK_AND_ASSIGN(CheckpointInfo last,
-                       ReadCheckpointInfo(r.last_checkpoint));
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo last,
+                       checkpoint::ReadCheckpointInfo(r.last_checkpoint));
   EXPECT_EQ(last.step, 8);
   for (const char* k :
        {"loss", "grad_norm", "critic_loss", "cql_term", "q_mean",
@@ -233,8 +234,8 @@ TEST(TrainerTest, StopTokenEndsEarlyWithCheckpoint) {
   ASSERT_OK_AND_ASSIGN(TrainResult r, trainer->Run(stop, on_metrics, nullptr));
   EXPECT_TRUE(r.stopped);
   EXPECT_EQ(r.steps, 3);
-  ASSERT_OK_AND_ASSIGN(CheckpointInfo info,
-                       ReadCheckpointInfo(r.last_checkpoint));
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo info,
+                       checkpoint::ReadCheckpointInfo(r.last_checkpoint));
   EXPECT_EQ(info.step, 3);
 }
 
