@@ -365,24 +365,23 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
       manifest.reference.std = ref.at("std").get<double>();
       manifest.reference.episodes = ref.at("episodes").get<int>();
       manifest.reference.seed = ref.at("seed").get<uint64_t>();
-      for (const auto& c : state.at("checkpoints")) {
-        CheckpointStats s;
-        s.rollout = c.at("rollout").get<int>();
-        s.quality = c.at("quality").get<double>();
-        s.episodes = c.at("episodes").get<int64_t>();
-        s.timesteps = c.at("timesteps").get<int64_t>();
-        s.first_row = c.at("first_row").get<int64_t>();
-        s.return_mean = c.at("return_mean").get<double>();
-        s.return_std = c.at("return_std").get<double>();
-        s.return_min = c.at("return_min").get<double>();
-        s.return_max = c.at("return_max").get<double>();
-        manifest.checkpoints.push_back(s);
-      }
     } catch (const std::exception& e) {
       return absl::DataLossError(
           absl::StrCat("collect: corrupt resume state in '", partial,
                        "': ", e.what(), "; pass --restart"));
     }
+    // Checked as the manifest's list is: one entry per rollout done, covering
+    // the rows the writer restored. Unchecked, a bad list would finish a
+    // dataset that ReadManifest then rejects.
+    absl::StatusOr<std::vector<CheckpointStats>> done =
+        CheckpointsFromJson(state.value("checkpoints", nlohmann::json()),
+                            first_rollout, writer->rows(), kStateFile);
+    if (!done.ok()) {
+      return absl::DataLossError(
+          absl::StrCat("collect: corrupt resume state in '", partial,
+                       "': ", done.status().message(), "; pass --restart"));
+    }
+    manifest.checkpoints = *std::move(done);
     MT_LOG(INFO) << "resuming " << task->name << " at rollout " << first_rollout
                  << " of " << config.rollouts << " from " << partial;
   } else {
@@ -459,27 +458,16 @@ absl::StatusOr<CollectSummary> CollectDataset(const CollectConfig& config,
     ASSIGN_OR_RETURN(nlohmann::json writer_state, writer->Commit());
     // The rollout's chunks are durable before the state that claims them.
     RETURN_IF_ERROR(SyncFilesystem(partial));
-    nlohmann::json cps = nlohmann::json::array();
-    for (const CheckpointStats& c : manifest.checkpoints) {
-      cps.push_back({{"rollout", c.rollout},
-                     {"quality", c.quality},
-                     {"episodes", c.episodes},
-                     {"timesteps", c.timesteps},
-                     {"first_row", c.first_row},
-                     {"return_mean", c.return_mean},
-                     {"return_std", c.return_std},
-                     {"return_min", c.return_min},
-                     {"return_max", c.return_max}});
-    }
-    nlohmann::json new_state = {{"config", fingerprint},
-                                {"rollouts_done", j + 1},
-                                {"writer", std::move(writer_state)},
-                                {"checkpoints", std::move(cps)},
-                                {"reference",
-                                 {{"mean", manifest.reference.mean},
-                                  {"std", manifest.reference.std},
-                                  {"episodes", manifest.reference.episodes},
-                                  {"seed", manifest.reference.seed}}}};
+    nlohmann::json new_state = {
+        {"config", fingerprint},
+        {"rollouts_done", j + 1},
+        {"writer", std::move(writer_state)},
+        {"checkpoints", CheckpointsToJson(manifest.checkpoints)},
+        {"reference",
+         {{"mean", manifest.reference.mean},
+          {"std", manifest.reference.std},
+          {"episodes", manifest.reference.episodes},
+          {"seed", manifest.reference.seed}}}};
     RETURN_IF_ERROR(
         WriteFileAtomic(partial + "/" + kStateFile, new_state.dump()));
     bar.Add(E);

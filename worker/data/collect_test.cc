@@ -136,6 +136,35 @@ TEST_F(CollectTest, RestartDiscardsAPartialCollection) {
   EXPECT_EQ(s.manifest.rollouts, 2);
 }
 
+// Where collection's resume and ReadManifest used to disagree: the resume
+// read the state's checkpoint list without checking it, so a list that does
+// not match the rollouts done (here one entry short) was resumed from and the
+// finished dataset was one that ReadManifest rejects. Now it is refused up
+// front, and nothing is finished.
+TEST_F(CollectTest, ResumeStateWithACheckpointListShortOfTheRolloutsIsCorrupt) {
+  CollectConfig c = Config("toy/d", "short");
+  EXPECT_THAT(
+      CollectDataset(
+          c, [](const CollectProgress& p) { return p.rollouts_done < 2; })
+          .status(),
+      StatusIs(absl::StatusCode::kCancelled));
+  const std::string state = c.out_dir + ".partial/.collect_state.json";
+  ASSERT_OK_AND_ASSIGN(std::string text, ReadFile(state));
+  nlohmann::json j = nlohmann::json::parse(text);
+  ASSERT_EQ(j["rollouts_done"], 2);
+  ASSERT_EQ(j["checkpoints"].size(), 2u);
+  j["checkpoints"].erase(1);
+  ASSERT_OK(WriteFileAtomic(state, j.dump()));
+  EXPECT_THAT(CollectDataset(c).status(),
+              StatusIs(absl::StatusCode::kDataLoss,
+                       HasSubstr("1 checkpoints listed for 2 rollouts")));
+  EXPECT_FALSE(Exists(c.out_dir));
+  // --restart still recovers.
+  c.resume = false;
+  ASSERT_OK(CollectDataset(c).status());
+  EXPECT_OK(ReadManifest(c.out_dir).status());
+}
+
 // A kill while the partial directory was being made (before its marker)
 // leaves only `<out>.partial.new`; the next run removes it and collects.
 TEST_F(CollectTest, AKillWhileMakingThePartialDirectoryDoesNotBlockReruns) {

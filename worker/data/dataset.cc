@@ -90,19 +90,7 @@ nlohmann::json DatasetManifest::ToJson() const {
                            {"episodes", reference.episodes},
                            {"seed", reference.seed},
                            {"policy", reference.policy}};
-  nlohmann::json cps = nlohmann::json::array();
-  for (const CheckpointStats& c : checkpoints) {
-    cps.push_back({{"rollout", c.rollout},
-                   {"quality", c.quality},
-                   {"episodes", c.episodes},
-                   {"timesteps", c.timesteps},
-                   {"first_row", c.first_row},
-                   {"return_mean", c.return_mean},
-                   {"return_std", c.return_std},
-                   {"return_min", c.return_min},
-                   {"return_max", c.return_max}});
-  }
-  j["checkpoints"] = std::move(cps);
+  j["checkpoints"] = CheckpointsToJson(checkpoints);
   j["compressor"] = compressor;
   j["compression_level"] = compression_level;
   nlohmann::json arr = nlohmann::json::object();
@@ -151,19 +139,6 @@ absl::StatusOr<DatasetManifest> DatasetManifest::FromJson(
     m.reference.episodes = ref.at("episodes").get<int>();
     m.reference.seed = ref.value("seed", uint64_t{0});
     m.reference.policy = ref.value("policy", std::string("expert"));
-    for (const auto& c : j.at("checkpoints")) {
-      CheckpointStats s;
-      s.rollout = c.at("rollout").get<int>();
-      s.quality = c.at("quality").get<double>();
-      s.episodes = c.at("episodes").get<int64_t>();
-      s.timesteps = c.at("timesteps").get<int64_t>();
-      s.first_row = c.at("first_row").get<int64_t>();
-      s.return_mean = c.at("return_mean").get<double>();
-      s.return_std = c.at("return_std").get<double>();
-      s.return_min = c.at("return_min").get<double>();
-      s.return_max = c.at("return_max").get<double>();
-      m.checkpoints.push_back(s);
-    }
     m.compressor = j.at("compressor").get<std::string>();
     m.compression_level = j.value("compression_level", 3);
     for (const auto& [name, z] : j.at("arrays").items()) {
@@ -184,30 +159,77 @@ absl::StatusOr<DatasetManifest> DatasetManifest::FromJson(
       return absl::InvalidArgumentError(
           absl::StrCat(where, ": non-positive sizes in manifest"));
     }
-    if (static_cast<int>(m.checkpoints.size()) != m.rollouts) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(where, ": ", m.checkpoints.size(),
-                       " checkpoints listed for ", m.rollouts, " rollouts"));
-    }
-    int64_t row = 0;
-    for (int r = 0; r < m.rollouts; ++r) {
-      const CheckpointStats& c = m.checkpoints[r];
-      if (c.rollout != r || c.first_row != row || c.timesteps < 0) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            where, ": checkpoint ", r, " has inconsistent rollout/first_row"));
-      }
-      row += c.timesteps;
-    }
-    if (row != m.timesteps) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(where, ": checkpoints cover ", row,
-                       " rows but timesteps = ", m.timesteps));
-    }
+    ASSIGN_OR_RETURN(m.checkpoints,
+                     CheckpointsFromJson(j.at("checkpoints"), m.rollouts,
+                                         m.timesteps, where));
     return m;
   } catch (const nlohmann::json::exception& e) {
     return absl::InvalidArgumentError(
         absl::StrCat(where, ": malformed manifest: ", e.what()));
   }
+}
+
+nlohmann::json CheckpointsToJson(const std::vector<CheckpointStats>& list) {
+  nlohmann::json out = nlohmann::json::array();
+  for (const CheckpointStats& c : list) {
+    out.push_back({{"rollout", c.rollout},
+                   {"quality", c.quality},
+                   {"episodes", c.episodes},
+                   {"timesteps", c.timesteps},
+                   {"first_row", c.first_row},
+                   {"return_mean", c.return_mean},
+                   {"return_std", c.return_std},
+                   {"return_min", c.return_min},
+                   {"return_max", c.return_max}});
+  }
+  return out;
+}
+
+absl::StatusOr<std::vector<CheckpointStats>> CheckpointsFromJson(
+    const nlohmann::json& list, int rollouts, int64_t rows,
+    const std::string& where) {
+  std::vector<CheckpointStats> out;
+  try {
+    if (!list.is_array()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(where, ": \"checkpoints\" is not a list"));
+    }
+    for (const auto& c : list) {
+      CheckpointStats s;
+      s.rollout = c.at("rollout").get<int>();
+      s.quality = c.at("quality").get<double>();
+      s.episodes = c.at("episodes").get<int64_t>();
+      s.timesteps = c.at("timesteps").get<int64_t>();
+      s.first_row = c.at("first_row").get<int64_t>();
+      s.return_mean = c.at("return_mean").get<double>();
+      s.return_std = c.at("return_std").get<double>();
+      s.return_min = c.at("return_min").get<double>();
+      s.return_max = c.at("return_max").get<double>();
+      out.push_back(s);
+    }
+  } catch (const nlohmann::json::exception& e) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(where, ": malformed checkpoint list: ", e.what()));
+  }
+  if (static_cast<int>(out.size()) != rollouts) {
+    return absl::InvalidArgumentError(absl::StrCat(where, ": ", out.size(),
+                                                   " checkpoints listed for ",
+                                                   rollouts, " rollouts"));
+  }
+  int64_t row = 0;
+  for (int r = 0; r < rollouts; ++r) {
+    const CheckpointStats& c = out[r];
+    if (c.rollout != r || c.first_row != row || c.timesteps < 0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          where, ": checkpoint ", r, " has inconsistent rollout/first_row"));
+    }
+    row += c.timesteps;
+  }
+  if (row != rows) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        where, ": checkpoints cover ", row, " rows, the dataset has ", rows));
+  }
+  return out;
 }
 
 absl::StatusOr<DatasetManifest> ReadManifest(const std::string& dir) {

@@ -111,6 +111,17 @@ struct DatasetManifest {
                                                   const std::string& where);
 };
 
+// The checkpoint list's one JSON form: the manifest's "checkpoints" and the
+// collection resume state's (docs/datasets.md, 'Checkpoint list').
+nlohmann::json CheckpointsToJson(const std::vector<CheckpointStats>& list);
+// Parses and checks a checkpoint list: exactly `rollouts` entries, entry r is
+// rollout r, its rows start where the previous entry's end (the first at 0),
+// and together they cover `rows` rows. INVALID_ARGUMENT prefixed by `where`
+// otherwise (also for a missing or mistyped field).
+absl::StatusOr<std::vector<CheckpointStats>> CheckpointsFromJson(
+    const nlohmann::json& list, int rollouts, int64_t rows,
+    const std::string& where);
+
 // Reads `<dir>/manifest.json`. NOT_FOUND if `dir` does not exist;
 // INVALID_ARGUMENT if it is not an mtmarl dataset (no/foreign manifest).
 absl::StatusOr<DatasetManifest> ReadManifest(const std::string& dir);

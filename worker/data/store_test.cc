@@ -389,6 +389,50 @@ TEST(DatasetTest, ArrayDisagreeingWithManifestIsRejected) {
       StatusIs(absl::StatusCode::kDataLoss, HasSubstr("rewards/.zarray")));
 }
 
+// One parser for the checkpoint list (the manifest's and the collection
+// resume state's): it round-trips and refuses a list that does not tile the
+// rows rollout by rollout.
+TEST(CheckpointListTest, RoundTripsAndRefusesListsThatDoNotTileTheRows) {
+  std::vector<CheckpointStats> list(3);
+  for (int r = 0; r < 3; ++r) {
+    list[r].rollout = r;
+    list[r].quality = r / 2.0;
+    list[r].episodes = 2;
+    list[r].timesteps = 10 + r;
+    list[r].first_row = r == 0 ? 0 : list[r - 1].first_row + 10 + r - 1;
+    list[r].return_mean = 0.25 * r;
+  }
+  const nlohmann::json j = CheckpointsToJson(list);
+  ASSERT_OK_AND_ASSIGN(std::vector<CheckpointStats> back,
+                       CheckpointsFromJson(j, 3, 33, "m"));
+  ASSERT_EQ(back.size(), 3u);
+  EXPECT_EQ(back[2].first_row, 21);
+  EXPECT_EQ(back[1].quality, 0.5);
+  EXPECT_EQ(back[2].return_mean, 0.5);
+  // Fewer entries than rollouts (a prefix is only right when the count says
+  // so), a gap in the rows, a row total that is not the dataset's.
+  EXPECT_THAT(CheckpointsFromJson(j, 4, 33, "m").status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("m: 3 checkpoints listed for 4 rollouts")));
+  ASSERT_OK(
+      CheckpointsFromJson(
+          nlohmann::json(std::vector<nlohmann::json>{j[0], j[1]}), 2, 21, "m")
+          .status());
+  nlohmann::json gap = j;
+  gap[2]["first_row"] = 22;
+  EXPECT_THAT(CheckpointsFromJson(gap, 3, 33, "m").status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("checkpoint 2 has inconsistent")));
+  EXPECT_THAT(CheckpointsFromJson(j, 3, 34, "m").status(),
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("cover 33 rows, the dataset has 34")));
+  nlohmann::json typo = j;
+  typo[0].erase("return_max");
+  EXPECT_THAT(
+      CheckpointsFromJson(typo, 3, 33, "m").status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("return_max")));
+}
+
 TEST(QualityFilterTest, SubsetsSplitAtTwoThirds) {
   int low = 0;
   for (int j = 0; j < 122; ++j)
