@@ -1,5 +1,9 @@
+#include <algorithm>
+#include <filesystem>
 #include <set>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -134,6 +138,65 @@ TEST(FileUtilTest, AtomicWriteThenRead) {
   EXPECT_THAT(ReadFile(dir + "/missing"),
               StatusIs(absl::StatusCode::kNotFound));
   EXPECT_THAT(WriteFileAtomic(dir + "/no/such/dir/x", "y"), Not(IsOk()));
+  ASSERT_OK(RemoveAll(dir));
+}
+
+std::vector<std::string> DirEntries(const std::string& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+// Both modes replace the file whole and leave no temp file; a relative path
+// (no directory part) syncs the current directory.
+TEST(FileUtilTest, AtomicWriteWithAndWithoutFsync) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("mtmarl_common_test"));
+  AtomicWriteOptions no_fsync;
+  no_fsync.fsync = false;
+  EXPECT_TRUE(AtomicWriteOptions().fsync);  // the documented default
+  ASSERT_OK(WriteFileAtomic(dir + "/a", "durable"));
+  ASSERT_OK(WriteFileAtomic(dir + "/b", "atomic only", no_fsync));
+  ASSERT_OK(WriteFileAtomic(dir + "/b", "again", no_fsync));
+  EXPECT_EQ(ReadFile(dir + "/a").value_or(""), "durable");
+  EXPECT_EQ(ReadFile(dir + "/b").value_or(""), "again");
+  EXPECT_EQ(DirEntries(dir), (std::vector<std::string>{"a", "b"}));
+  EXPECT_THAT(WriteFileAtomic(dir + "/none/x", "y", no_fsync),
+              StatusIs(absl::StatusCode::kNotFound));
+
+  const auto cwd = std::filesystem::current_path();
+  std::filesystem::current_path(dir);
+  absl::Status relative = WriteFileAtomic("c", "here");
+  std::filesystem::current_path(cwd);
+  ASSERT_OK(relative);
+  EXPECT_EQ(ReadFile(dir + "/c").value_or(""), "here");
+  ASSERT_OK(RemoveAll(dir));
+}
+
+// Threads of one process writing the same path each use their own temp file:
+// every write succeeds and the result is one writer's contents, whole.
+TEST(FileUtilTest, ConcurrentWritersOfOnePathDoNotCollide) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("mtmarl_common_test"));
+  const std::string path = dir + "/shared";
+  constexpr int kThreads = 8, kWrites = 50;
+  std::vector<absl::Status> status(kThreads);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t) {
+    threads.emplace_back([&, t] {
+      AtomicWriteOptions no_fsync;
+      no_fsync.fsync = false;
+      const std::string body(4096, static_cast<char>('a' + t));
+      for (int i = 0; i < kWrites && status[t].ok(); ++i)
+        status[t] = WriteFileAtomic(path, body, no_fsync);
+    });
+  }
+  for (auto& th : threads) th.join();
+  for (int t = 0; t < kThreads; ++t) EXPECT_OK(status[t]) << t;
+  ASSERT_OK_AND_ASSIGN(std::string text, ReadFile(path));
+  ASSERT_EQ(text.size(), 4096u);
+  EXPECT_EQ(text, std::string(4096, text[0]));
+  EXPECT_EQ(DirEntries(dir), (std::vector<std::string>{"shared"}));
   ASSERT_OK(RemoveAll(dir));
 }
 

@@ -3,7 +3,9 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -39,8 +41,12 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
 }
 
 absl::Status WriteFileAtomic(const std::string& path,
-                             absl::string_view contents) {
-  const std::string tmp = absl::StrCat(path, ".tmp.", getpid());
+                             absl::string_view contents,
+                             const AtomicWriteOptions& options) {
+  // Unique per call: threads of one process may write the same path.
+  static std::atomic<uint64_t> counter{0};
+  const std::string tmp =
+      absl::StrCat(path, ".tmp.", getpid(), ".", counter.fetch_add(1));
   const int fd =
       ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) return ErrnoError("cannot create", tmp, errno);
@@ -57,7 +63,7 @@ absl::Status WriteFileAtomic(const std::string& path,
     }
     written += static_cast<size_t>(n);
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+  if ((options.fsync && ::fsync(fd) != 0) || ::close(fd) != 0) {
     const int err = errno;
     ::unlink(tmp.c_str());
     return ErrnoError("cannot flush", tmp, err);
@@ -67,6 +73,19 @@ absl::Status WriteFileAtomic(const std::string& path,
     ::unlink(tmp.c_str());
     return ErrnoError("cannot rename into", path, err);
   }
+  if (!options.fsync) return absl::OkStatus();
+  // The rename is durable only once the directory entry is.
+  std::string dir = std::filesystem::path(path).parent_path().string();
+  if (dir.empty()) dir = ".";
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd < 0) return ErrnoError("cannot open directory", dir, errno);
+  // EINVAL: a file system that cannot sync directories (nothing to wait for).
+  if (::fsync(dfd) != 0 && errno != EINVAL) {
+    const int err = errno;
+    ::close(dfd);
+    return ErrnoError("cannot sync directory", dir, err);
+  }
+  ::close(dfd);
   return absl::OkStatus();
 }
 

@@ -1,8 +1,10 @@
 // File: common/file_util.h
 //
-// Small filesystem helpers shared by every component. All writes are atomic:
-// data goes to a temporary file in the same directory, is fsync'ed, then
-// renamed over the target, so readers never see a partial file.
+// Small filesystem helpers shared by every component. Stateless and
+// thread-safe. Every file write is atomic: the data go to a temporary file in
+// the same directory (a name unique to the process and call), which is then
+// renamed over the target, so a reader sees the old file or the new one, never
+// a part. By default it is also durable (AtomicWriteOptions).
 #ifndef MTMARL_COMMON_FILE_UTIL_H_
 #define MTMARL_COMMON_FILE_UTIL_H_
 
@@ -17,9 +19,22 @@ namespace mtmarl {
 // Reads a whole file. NOT_FOUND if it does not exist.
 absl::StatusOr<std::string> ReadFile(const std::string& path);
 
-// Writes `contents` to `path` atomically (temp file + fsync + rename).
+struct AtomicWriteOptions {
+  // true (default): fsync the temporary file before the rename and the
+  // directory after it, so once WriteFileAtomic returns the new contents
+  // survive a crash or power loss. false: atomic only (no fsync); for callers
+  // that write many files and make them durable together later (the Zarr
+  // chunks of a dataset, synced with data::SyncFilesystem at each commit).
+  bool fsync = true;
+};
+
+// Writes `contents` to `path` atomically (temp file, rename), durably unless
+// options.fsync is false. On an error the target is unchanged and the temp
+// file removed, except when only the directory fsync fails: then the new
+// contents are in place but may not survive a crash.
 absl::Status WriteFileAtomic(const std::string& path,
-                             absl::string_view contents);
+                             absl::string_view contents,
+                             const AtomicWriteOptions& options = {});
 
 // Creates a directory and its parents (like mkdir -p).
 absl::Status MakeDirs(const std::string& path);

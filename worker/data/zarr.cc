@@ -229,45 +229,6 @@ absl::StatusOr<std::unique_ptr<ArrayWriter>> ArrayWriter::Create(
   return w;
 }
 
-namespace {
-
-// Writes `contents` to a temp file and renames it over `path`: readers never
-// see a partial chunk. No fsync per chunk (that dominated collection time);
-// durability points are SyncFilesystem() calls at commits.
-absl::Status WriteFileRenamed(const std::string& path,
-                              absl::string_view contents) {
-  const std::string tmp = absl::StrCat(path, ".tmp");
-  const int fd =
-      ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) {
-    return absl::InternalError(
-        absl::StrCat("cannot create '", tmp, "': ", std::strerror(errno)));
-  }
-  size_t written = 0;
-  while (written < contents.size()) {
-    const ssize_t n =
-        ::write(fd, contents.data() + written, contents.size() - written);
-    if (n < 0) {
-      if (errno == EINTR) continue;
-      const int err = errno;
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return absl::InternalError(
-          absl::StrCat("cannot write '", tmp, "': ", std::strerror(err)));
-    }
-    written += static_cast<size_t>(n);
-  }
-  if (::close(fd) != 0 || ::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    return absl::InternalError(
-        absl::StrCat("cannot write '", path, "': ", std::strerror(err)));
-  }
-  return absl::OkStatus();
-}
-
-}  // namespace
-
 absl::Status SyncFilesystem(const std::string& dir) {
   const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) {
@@ -289,8 +250,13 @@ absl::Status ArrayWriter::WriteChunk(int64_t index, const uint8_t* raw) {
       std::string stored,
       EncodeChunk(meta_.compressor, meta_.level, raw, tail_.size()));
   hashes_[index] = Sha256Hex(stored.data(), stored.size());
-  return WriteFileRenamed(absl::StrCat(dir_, "/", meta_.ChunkKey(index)),
-                          stored);
+  // Atomic (readers never see a partial chunk) but not fsync'ed: a per-chunk
+  // fsync dominated collection time; SyncFilesystem() at each commit is the
+  // durability point.
+  AtomicWriteOptions no_fsync;
+  no_fsync.fsync = false;
+  return WriteFileAtomic(absl::StrCat(dir_, "/", meta_.ChunkKey(index)), stored,
+                         no_fsync);
 }
 
 absl::Status ArrayWriter::Append(const void* rows, int64_t n) {
