@@ -1,7 +1,7 @@
 # worker/model: the Sable / Oryx network (docs/models.md, 'Network').
 mtmarl_cc_library(NAME mtmarl_model TORCH
-  SRCS retention.cc sable.cc sable_exec.cc
-  HDRS retention.h sable.h sable_exec.h
+  SRCS device.cc retention.cc sable.cc sable_exec.cc
+  HDRS device.h retention.h sable.h sable_exec.h
   DEPS mtmarl_jobspec mtmarl_common absl::statusor absl::strings)
 
 # The executor's element-wise loops vectorise only without FP-trap semantics.

@@ -1,9 +1,11 @@
-# worker/train: trainer, checkpoints, job config, RunTraining, mttrain.
+# worker/train: trainer, RunTraining, mttrain (the job config is jobspec's,
+# the checkpoint format worker/checkpoint's).
 find_package(CLI11 REQUIRED)
 mtmarl_cc_library(NAME mtmarl_trainer TORCH
   SRCS trainer.cc
   HDRS trainer.h toy_source.h
-  DEPS mtmarl_algos mtmarl_model mtmarl_jobspec mtmarl_common)
+  DEPS mtmarl_checkpoint mtmarl_algos mtmarl_model mtmarl_jobspec
+       mtmarl_common)
 
 mtmarl_cc_test(NAME trainer_test TORCH SRCS trainer_test.cc DEPS mtmarl_trainer)
 mtmarl_cc_test(NAME learning_test TORCH SRCS learning_test.cc DEPS mtmarl_trainer)
