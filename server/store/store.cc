@@ -314,6 +314,21 @@ int64_t Store::Backoff(int n) const {
       std::min<double>(v, static_cast<double>(config_.backoff_max_ms)));
 }
 
+absl::Status Store::WithWriteTxn(const std::function<absl::Status(Db*)>& body,
+                                 bool commit) {
+  std::lock_guard<std::mutex> lock(mu_);
+  return WithWriteTxnLocked(body, commit);
+}
+
+absl::Status Store::WithWriteTxnLocked(
+    const std::function<absl::Status(Db*)>& body, bool commit) {
+  Db* db = writer_.get();
+  Txn txn(db);  // rolls back unless committed
+  RETURN_IF_ERROR(txn.status());
+  RETURN_IF_ERROR(body(db));
+  return commit ? txn.Commit() : absl::OkStatus();
+}
+
 void Store::WaitForWork(int64_t deadline_ms) {
   std::unique_lock<std::mutex> lock(work_mu_);
   const uint64_t gen = work_generation_;
@@ -363,201 +378,200 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
                                                  const std::string& request_id,
                                                  bool extend, int max_listed) {
   if (max_listed <= 0) max_listed = 1000;
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  const int64_t now = Now();
-  if (!request_id.empty()) {
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare(
-            "SELECT response FROM submit_requests WHERE request_id=?1"));
-    s.Bind(1, request_id);
-    ASSIGN_OR_RETURN(bool row, s.Step());
-    if (row) {
-      v1::SubmitResponse resp;
-      if (!resp.ParseFromString(s.Text(0)))
-        return absl::DataLossError("corrupt stored response");
-      resp.set_replayed(true);
-      return resp;
+  v1::SubmitResponse resp;
+  bool any_queued = false;
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    const int64_t now = Now();
+    if (!request_id.empty()) {
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare(
+              "SELECT response FROM submit_requests WHERE request_id=?1"));
+      s.Bind(1, request_id);
+      ASSIGN_OR_RETURN(bool row, s.Step());
+      if (row) {
+        if (!resp.ParseFromString(s.Text(0)))
+          return absl::DataLossError("corrupt stored response");
+        resp.set_replayed(true);
+        return absl::OkStatus();
+      }
     }
-  }
-  bool sweep_paused = false;
-  {
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare(
-            "SELECT id, spec_hash, paused, axes FROM sweeps WHERE name=?1"));
-    s.Bind(1, sw.name);
-    ASSIGN_OR_RETURN(bool row, s.Step());
-    if (row) {
-      const std::string old_hash = s.Text(1);
-      sweep_paused = s.Int(2) != 0;
-      json axes = json::parse(s.Text(3), nullptr, false);
-      if (old_hash != sw.spec_hash) {
-        if (!extend) {
-          return absl::AlreadyExistsError(
-              absl::StrCat("sweep '", sw.name, "' (", s.Text(0),
-                           ") already exists with a different expansion; "
-                           "re-submit with --extend to add the "
-                           "new cells to it (existing cells are kept), or give "
-                           "the sweep a new name"));
+    bool sweep_paused = false;
+    {
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare(
+              "SELECT id, spec_hash, paused, axes FROM sweeps WHERE name=?1"));
+      s.Bind(1, sw.name);
+      ASSIGN_OR_RETURN(bool row, s.Step());
+      if (row) {
+        const std::string old_hash = s.Text(1);
+        sweep_paused = s.Int(2) != 0;
+        json axes = json::parse(s.Text(3), nullptr, false);
+        if (old_hash != sw.spec_hash) {
+          if (!extend) {
+            return absl::AlreadyExistsError(absl::StrCat(
+                "sweep '", sw.name, "' (", s.Text(0),
+                ") already exists with a different expansion; "
+                "re-submit with --extend to add the "
+                "new cells to it (existing cells are kept), or give "
+                "the sweep a new name"));
+          }
+          std::vector<std::string> merged =
+              axes.is_array() ? axes.get<std::vector<std::string>>()
+                              : std::vector<std::string>{};
+          for (const auto& a : sw.axes) {
+            if (std::find(merged.begin(), merged.end(), a) == merged.end())
+              merged.push_back(a);
+          }
+          ASSIGN_OR_RETURN(
+              Stmt u,
+              db->Prepare("UPDATE sweeps SET spec_yaml=?2, spec_hash=?3, "
+                          "axes=?4, updated_at_ms=?5 WHERE name=?1"));
+          RETURN_IF_ERROR(u.Bind(1, sw.name)
+                              .Bind(2, spec_yaml)
+                              .Bind(3, sw.spec_hash)
+                              .Bind(4, json(merged).dump())
+                              .Bind(5, now)
+                              .Run());
         }
-        std::vector<std::string> merged =
-            axes.is_array() ? axes.get<std::vector<std::string>>()
-                            : std::vector<std::string>{};
-        for (const auto& a : sw.axes) {
-          if (std::find(merged.begin(), merged.end(), a) == merged.end())
-            merged.push_back(a);
-        }
+      } else {
         ASSIGN_OR_RETURN(
-            Stmt u, db->Prepare("UPDATE sweeps SET spec_yaml=?2, spec_hash=?3, "
-                                "axes=?4, updated_at_ms=?5 WHERE name=?1"));
-        RETURN_IF_ERROR(u.Bind(1, sw.name)
-                            .Bind(2, spec_yaml)
-                            .Bind(3, sw.spec_hash)
-                            .Bind(4, json(merged).dump())
-                            .Bind(5, now)
+            Stmt ins,
+            db->Prepare("INSERT INTO sweeps(id, name, env, spec_yaml, "
+                        "spec_hash, axes, created_at_ms, updated_at_ms) "
+                        "VALUES (?1,?2,?3,?4,?5,?6,?7,?7)"));
+        RETURN_IF_ERROR(ins.Bind(1, sw.id)
+                            .Bind(2, sw.name)
+                            .Bind(3, sw.env)
+                            .Bind(4, spec_yaml)
+                            .Bind(5, sw.spec_hash)
+                            .Bind(6, json(sw.axes).dump())
+                            .Bind(7, now)
                             .Run());
       }
-    } else {
+    }
+    resp.set_sweep_id(sw.id);
+    resp.set_name(sw.name);
+    resp.set_num_cells(static_cast<int32_t>(sw.cells.size()));
+    resp.set_num_collect_jobs(sw.num_collect);
+    resp.set_num_train_jobs(sw.num_train);
+    resp.set_num_eval_jobs(sw.num_eval);
+    resp.set_spec_hash(sw.spec_hash);
+    for (const auto& a : sw.axes) resp.add_axes(a);
+
+    int new_cells = 0;
+    for (const auto& cell : sw.cells) {
+      ASSIGN_OR_RETURN(
+          Stmt ins, db->Prepare("INSERT OR IGNORE INTO cells(id, params, axes, "
+                                "created_at_ms) VALUES (?1,?2,?3,?4)"));
+      RETURN_IF_ERROR(ins.Bind(1, cell.id)
+                          .Bind(2, cell.params.dump())
+                          .Bind(3, cell.axes.dump())
+                          .Bind(4, now)
+                          .Run());
+      const bool is_new = db->Changes() > 0;
+      new_cells += is_new;
+      ASSIGN_OR_RETURN(
+          Stmt link,
+          db->Prepare("INSERT OR IGNORE INTO sweep_cells(sweep_id, cell_id) "
+                      "VALUES (?1,?2)"));
+      RETURN_IF_ERROR(link.Bind(1, sw.id).Bind(2, cell.id).Run());
+      if (resp.cells_size() < max_listed) {
+        auto* c = resp.add_cells();
+        c->set_id(cell.id);
+        c->set_axes_json(cell.axes.dump());
+        c->set_params_json(cell.params.dump());
+        c->set_existed(!is_new);
+      }
+    }
+    int new_jobs = 0;
+    for (const auto& job : sw.jobs) {
+      // Initial state from the dependencies' current states.
+      std::string state = "QUEUED";
+      std::string message;
+      for (const auto& dep : job.depends_on) {
+        ASSIGN_OR_RETURN(Stmt q,
+                         db->Prepare("SELECT state FROM jobs WHERE id=?1"));
+        q.Bind(1, dep);
+        ASSIGN_OR_RETURN(bool row, q.Step());
+        const std::string ds = row ? q.Text(0) : "BLOCKED";
+        if (ds == "FAILED" || ds == "CANCELLED" || ds == "UPSTREAM_FAILED") {
+          state = "UPSTREAM_FAILED";
+          message = absl::StrCat("dependency ", dep, " is ", ds,
+                                 " (mtctl retry to re-run it)");
+          break;
+        }
+        if (ds != "SUCCEEDED") state = "BLOCKED";
+      }
       ASSIGN_OR_RETURN(
           Stmt ins,
-          db->Prepare("INSERT INTO sweeps(id, name, env, spec_yaml, "
-                      "spec_hash, axes, created_at_ms, updated_at_ms) "
-                      "VALUES (?1,?2,?3,?4,?5,?6,?7,?7)"));
-      RETURN_IF_ERROR(ins.Bind(1, sw.id)
-                          .Bind(2, sw.name)
-                          .Bind(3, sw.env)
-                          .Bind(4, spec_yaml)
-                          .Bind(5, sw.spec_hash)
-                          .Bind(6, json(sw.axes).dump())
-                          .Bind(7, now)
+          db->Prepare(
+              "INSERT OR IGNORE INTO jobs(id, kind, queue, state, cell_id, "
+              "axes, payload, priority, paused, max_error_retries, "
+              "max_lost_retries, message, created_at_ms, updated_at_ms) "
+              "VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?13)"));
+      ins.Bind(1, job.id)
+          .Bind(2, sweep::JobKindName(job.kind))
+          .Bind(3, job.queue)
+          .Bind(4, state);
+      if (job.cell_id.empty()) {
+        ins.BindNull(5);
+      } else {
+        ins.Bind(5, job.cell_id);
+      }
+      RETURN_IF_ERROR(ins.Bind(6, job.axes.dump())
+                          .Bind(7, job.payload.dump())
+                          .Bind(8, job.priority)
+                          .Bind(9, sweep_paused ? 1 : 0)
+                          .Bind(10, job.max_error_retries)
+                          .Bind(11, job.max_lost_retries)
+                          .Bind(12, message)
+                          .Bind(13, now)
+                          .Run());
+      const bool is_new = db->Changes() > 0;
+      if (is_new) {
+        ++new_jobs;
+        any_queued |= state == "QUEUED";
+        for (const auto& dep : job.depends_on) {
+          ASSIGN_OR_RETURN(
+              Stmt d,
+              db->Prepare("INSERT OR IGNORE INTO job_deps(job_id, dep_id) "
+                          "VALUES (?1,?2)"));
+          RETURN_IF_ERROR(d.Bind(1, job.id).Bind(2, dep).Run());
+        }
+      }
+      ASSIGN_OR_RETURN(
+          Stmt link,
+          db->Prepare("INSERT OR IGNORE INTO sweep_jobs(sweep_id, job_id) "
+                      "VALUES (?1,?2)"));
+      RETURN_IF_ERROR(link.Bind(1, sw.id).Bind(2, job.id).Run());
+      if (resp.jobs_size() < max_listed) {
+        auto* j = resp.add_jobs();
+        j->set_id(job.id);
+        j->set_kind(static_cast<v1::JobKind>(job.kind));
+        j->set_queue(job.queue);
+        for (const auto& d : job.depends_on) j->add_depends_on(d);
+        j->set_cell_id(job.cell_id);
+        j->set_existed(!is_new);
+        j->set_payload_json(job.payload.dump());
+      }
+    }
+    resp.set_new_cells(new_cells);
+    resp.set_new_jobs(new_jobs);
+    if (!request_id.empty()) {
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare("INSERT INTO submit_requests(request_id, sweep_id, "
+                      "response, created_at_ms) VALUES (?1,?2,?3,?4)"));
+      RETURN_IF_ERROR(s.Bind(1, request_id)
+                          .Bind(2, sw.id)
+                          .BindBlob(3, resp.SerializeAsString())
+                          .Bind(4, now)
                           .Run());
     }
-  }
-  v1::SubmitResponse resp;
-  resp.set_sweep_id(sw.id);
-  resp.set_name(sw.name);
-  resp.set_num_cells(static_cast<int32_t>(sw.cells.size()));
-  resp.set_num_collect_jobs(sw.num_collect);
-  resp.set_num_train_jobs(sw.num_train);
-  resp.set_num_eval_jobs(sw.num_eval);
-  resp.set_spec_hash(sw.spec_hash);
-  for (const auto& a : sw.axes) resp.add_axes(a);
-
-  int new_cells = 0;
-  for (const auto& cell : sw.cells) {
-    ASSIGN_OR_RETURN(
-        Stmt ins, db->Prepare("INSERT OR IGNORE INTO cells(id, params, axes, "
-                              "created_at_ms) VALUES (?1,?2,?3,?4)"));
-    RETURN_IF_ERROR(ins.Bind(1, cell.id)
-                        .Bind(2, cell.params.dump())
-                        .Bind(3, cell.axes.dump())
-                        .Bind(4, now)
-                        .Run());
-    const bool is_new = db->Changes() > 0;
-    new_cells += is_new;
-    ASSIGN_OR_RETURN(
-        Stmt link,
-        db->Prepare("INSERT OR IGNORE INTO sweep_cells(sweep_id, cell_id) "
-                    "VALUES (?1,?2)"));
-    RETURN_IF_ERROR(link.Bind(1, sw.id).Bind(2, cell.id).Run());
-    if (resp.cells_size() < max_listed) {
-      auto* c = resp.add_cells();
-      c->set_id(cell.id);
-      c->set_axes_json(cell.axes.dump());
-      c->set_params_json(cell.params.dump());
-      c->set_existed(!is_new);
-    }
-  }
-  int new_jobs = 0;
-  bool any_queued = false;
-  for (const auto& job : sw.jobs) {
-    // Initial state from the dependencies' current states.
-    std::string state = "QUEUED";
-    std::string message;
-    for (const auto& dep : job.depends_on) {
-      ASSIGN_OR_RETURN(Stmt q,
-                       db->Prepare("SELECT state FROM jobs WHERE id=?1"));
-      q.Bind(1, dep);
-      ASSIGN_OR_RETURN(bool row, q.Step());
-      const std::string ds = row ? q.Text(0) : "BLOCKED";
-      if (ds == "FAILED" || ds == "CANCELLED" || ds == "UPSTREAM_FAILED") {
-        state = "UPSTREAM_FAILED";
-        message = absl::StrCat("dependency ", dep, " is ", ds,
-                               " (mtctl retry to re-run it)");
-        break;
-      }
-      if (ds != "SUCCEEDED") state = "BLOCKED";
-    }
-    ASSIGN_OR_RETURN(
-        Stmt ins,
-        db->Prepare(
-            "INSERT OR IGNORE INTO jobs(id, kind, queue, state, cell_id, "
-            "axes, payload, priority, paused, max_error_retries, "
-            "max_lost_retries, message, created_at_ms, updated_at_ms) "
-            "VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?13)"));
-    ins.Bind(1, job.id)
-        .Bind(2, sweep::JobKindName(job.kind))
-        .Bind(3, job.queue)
-        .Bind(4, state);
-    if (job.cell_id.empty()) {
-      ins.BindNull(5);
-    } else {
-      ins.Bind(5, job.cell_id);
-    }
-    RETURN_IF_ERROR(ins.Bind(6, job.axes.dump())
-                        .Bind(7, job.payload.dump())
-                        .Bind(8, job.priority)
-                        .Bind(9, sweep_paused ? 1 : 0)
-                        .Bind(10, job.max_error_retries)
-                        .Bind(11, job.max_lost_retries)
-                        .Bind(12, message)
-                        .Bind(13, now)
-                        .Run());
-    const bool is_new = db->Changes() > 0;
-    if (is_new) {
-      ++new_jobs;
-      any_queued |= state == "QUEUED";
-      for (const auto& dep : job.depends_on) {
-        ASSIGN_OR_RETURN(
-            Stmt d,
-            db->Prepare("INSERT OR IGNORE INTO job_deps(job_id, dep_id) "
-                        "VALUES (?1,?2)"));
-        RETURN_IF_ERROR(d.Bind(1, job.id).Bind(2, dep).Run());
-      }
-    }
-    ASSIGN_OR_RETURN(
-        Stmt link,
-        db->Prepare("INSERT OR IGNORE INTO sweep_jobs(sweep_id, job_id) "
-                    "VALUES (?1,?2)"));
-    RETURN_IF_ERROR(link.Bind(1, sw.id).Bind(2, job.id).Run());
-    if (resp.jobs_size() < max_listed) {
-      auto* j = resp.add_jobs();
-      j->set_id(job.id);
-      j->set_kind(static_cast<v1::JobKind>(job.kind));
-      j->set_queue(job.queue);
-      for (const auto& d : job.depends_on) j->add_depends_on(d);
-      j->set_cell_id(job.cell_id);
-      j->set_existed(!is_new);
-      j->set_payload_json(job.payload.dump());
-    }
-  }
-  resp.set_new_cells(new_cells);
-  resp.set_new_jobs(new_jobs);
-  if (!request_id.empty()) {
-    ASSIGN_OR_RETURN(
-        Stmt s, db->Prepare("INSERT INTO submit_requests(request_id, sweep_id, "
-                            "response, created_at_ms) VALUES (?1,?2,?3,?4)"));
-    RETURN_IF_ERROR(s.Bind(1, request_id)
-                        .Bind(2, sw.id)
-                        .BindBlob(3, resp.SerializeAsString())
-                        .Bind(4, now)
-                        .Run());
-  }
-  RETURN_IF_ERROR(txn.Commit());
+    return absl::OkStatus();
+  }));
   if (any_queued) Notify();
   return resp;
 }
@@ -923,167 +937,168 @@ absl::Status Store::UnblockDependentsLocked(const std::string& job_id) {
 
 absl::StatusOr<v1::ControlResponse> Store::Cancel(
     const v1::ControlRequest& request) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  std::vector<std::string> ids(request.job_ids().begin(),
-                               request.job_ids().end());
-  ASSIGN_OR_RETURN(auto targets,
-                   ResolveTargetLocked(db, request.sweep(), ids, true));
-  // Dependents first, so that they end CANCELLED rather than UPSTREAM_FAILED.
-  std::reverse(targets.begin(), targets.end());
-  const int64_t now = Now();
-  const std::string reason = request.reason().empty()
-                                 ? "cancelled by user"
-                                 : "cancelled: " + request.reason();
   v1::ControlResponse out;
-  for (const auto& id : targets) {
-    ASSIGN_OR_RETURN(
-        Stmt q, db->Prepare("SELECT state, attempt FROM jobs WHERE id=?1"));
-    q.Bind(1, id);
-    ASSIGN_OR_RETURN(bool r, q.Step());
-    if (!r) continue;
-    const std::string state = q.Text(0);
-    const int64_t attempt = q.Int(1);
-    std::string next;
-    if (state == "BLOCKED" || state == "QUEUED") {
-      next = "CANCELLED";
-    } else if (IsActive(state)) {
-      if (request.mode() == v1::CANCEL_MODE_STOP) continue;
-      if (request.mode() == v1::CANCEL_MODE_FORCE) {
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    std::vector<std::string> ids(request.job_ids().begin(),
+                                 request.job_ids().end());
+    ASSIGN_OR_RETURN(auto targets,
+                     ResolveTargetLocked(db, request.sweep(), ids, true));
+    // Dependents first, so that they end CANCELLED rather than UPSTREAM_FAILED.
+    std::reverse(targets.begin(), targets.end());
+    const int64_t now = Now();
+    const std::string reason = request.reason().empty()
+                                   ? "cancelled by user"
+                                   : "cancelled: " + request.reason();
+    for (const auto& id : targets) {
+      ASSIGN_OR_RETURN(
+          Stmt q, db->Prepare("SELECT state, attempt FROM jobs WHERE id=?1"));
+      q.Bind(1, id);
+      ASSIGN_OR_RETURN(bool r, q.Step());
+      if (!r) continue;
+      const std::string state = q.Text(0);
+      const int64_t attempt = q.Int(1);
+      std::string next;
+      if (state == "BLOCKED" || state == "QUEUED") {
         next = "CANCELLED";
-        ASSIGN_OR_RETURN(
-            Stmt a,
-            db->Prepare("UPDATE attempts SET outcome='REVOKED', "
-                        "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
-                        "attempt=?2 AND outcome='ATTEMPT_ACTIVE'"));
-        RETURN_IF_ERROR(
-            a.Bind(1, id).Bind(2, attempt).Bind(3, now).Bind(4, reason).Run());
+      } else if (IsActive(state)) {
+        if (request.mode() == v1::CANCEL_MODE_STOP) continue;
+        if (request.mode() == v1::CANCEL_MODE_FORCE) {
+          next = "CANCELLED";
+          ASSIGN_OR_RETURN(
+              Stmt a,
+              db->Prepare("UPDATE attempts SET outcome='REVOKED', "
+                          "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
+                          "attempt=?2 AND outcome='ATTEMPT_ACTIVE'"));
+          RETURN_IF_ERROR(a.Bind(1, id)
+                              .Bind(2, attempt)
+                              .Bind(3, now)
+                              .Bind(4, reason)
+                              .Run());
+        } else {
+          if (state == "CANCELLING") continue;
+          next = "CANCELLING";
+        }
       } else {
-        if (state == "CANCELLING") continue;
-        next = "CANCELLING";
+        continue;  // terminal
       }
-    } else {
-      continue;  // terminal
+      ASSIGN_OR_RETURN(
+          Stmt u,
+          db->Prepare(
+              "UPDATE jobs SET state=?2, message=?3, updated_at_ms=?4, "
+              "finished_at_ms=CASE WHEN ?2='CANCELLED' THEN ?4 ELSE "
+              "finished_at_ms "
+              "END, lease_token=CASE WHEN ?2='CANCELLED' THEN NULL ELSE "
+              "lease_token "
+              "END WHERE id=?1"));
+      RETURN_IF_ERROR(
+          u.Bind(1, id).Bind(2, next).Bind(3, reason).Bind(4, now).Run());
+      if (next == "CANCELLED")
+        RETURN_IF_ERROR(PropagateFailureLocked(id, "was CANCELLED"));
+      out.set_affected(out.affected() + 1);
+      if (out.job_ids_size() < 1000) out.add_job_ids(id);
     }
-    ASSIGN_OR_RETURN(
-        Stmt u,
-        db->Prepare("UPDATE jobs SET state=?2, message=?3, updated_at_ms=?4, "
-                    "finished_at_ms=CASE WHEN ?2='CANCELLED' THEN ?4 ELSE "
-                    "finished_at_ms "
-                    "END, lease_token=CASE WHEN ?2='CANCELLED' THEN NULL ELSE "
-                    "lease_token "
-                    "END WHERE id=?1"));
-    RETURN_IF_ERROR(
-        u.Bind(1, id).Bind(2, next).Bind(3, reason).Bind(4, now).Run());
-    if (next == "CANCELLED")
-      RETURN_IF_ERROR(PropagateFailureLocked(id, "was CANCELLED"));
-    out.set_affected(out.affected() + 1);
-    if (out.job_ids_size() < 1000) out.add_job_ids(id);
-  }
-  RETURN_IF_ERROR(txn.Commit());
+    return absl::OkStatus();
+  }));
   return out;
 }
 
 absl::StatusOr<v1::ControlResponse> Store::SetPaused(
     const v1::ControlRequest& request, bool paused) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  std::vector<std::string> ids(request.job_ids().begin(),
-                               request.job_ids().end());
-  // Pausing a sweep leaves shared jobs alone; resuming resumes all of its jobs.
-  ASSIGN_OR_RETURN(auto targets,
-                   ResolveTargetLocked(db, request.sweep(), ids, paused));
-  if (!request.sweep().empty()) {
-    ASSIGN_OR_RETURN(std::string sweep_id, ResolveSweepId(db, request.sweep()));
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare(
-            "UPDATE sweeps SET paused=?2, updated_at_ms=?3 WHERE id=?1"));
-    RETURN_IF_ERROR(
-        s.Bind(1, sweep_id).Bind(2, paused ? 1 : 0).Bind(3, Now()).Run());
-  }
   v1::ControlResponse out;
-  for (const auto& id : targets) {
-    ASSIGN_OR_RETURN(
-        Stmt u,
-        db->Prepare("UPDATE jobs SET paused=?2, updated_at_ms=?3 WHERE id=?1 "
-                    "AND paused != ?2 AND state NOT IN ('SUCCEEDED','FAILED',"
-                    "'CANCELLED','UPSTREAM_FAILED')"));
-    RETURN_IF_ERROR(u.Bind(1, id).Bind(2, paused ? 1 : 0).Bind(3, Now()).Run());
-    if (db->Changes() > 0) {
-      out.set_affected(out.affected() + 1);
-      if (out.job_ids_size() < 1000) out.add_job_ids(id);
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    std::vector<std::string> ids(request.job_ids().begin(),
+                                 request.job_ids().end());
+    // Pausing a sweep leaves shared jobs alone; resuming resumes all of its
+    // jobs.
+    ASSIGN_OR_RETURN(auto targets,
+                     ResolveTargetLocked(db, request.sweep(), ids, paused));
+    if (!request.sweep().empty()) {
+      ASSIGN_OR_RETURN(std::string sweep_id,
+                       ResolveSweepId(db, request.sweep()));
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare(
+              "UPDATE sweeps SET paused=?2, updated_at_ms=?3 WHERE id=?1"));
+      RETURN_IF_ERROR(
+          s.Bind(1, sweep_id).Bind(2, paused ? 1 : 0).Bind(3, Now()).Run());
     }
-  }
-  RETURN_IF_ERROR(txn.Commit());
+    for (const auto& id : targets) {
+      ASSIGN_OR_RETURN(
+          Stmt u,
+          db->Prepare("UPDATE jobs SET paused=?2, updated_at_ms=?3 WHERE id=?1 "
+                      "AND paused != ?2 AND state NOT IN ('SUCCEEDED','FAILED',"
+                      "'CANCELLED','UPSTREAM_FAILED')"));
+      RETURN_IF_ERROR(
+          u.Bind(1, id).Bind(2, paused ? 1 : 0).Bind(3, Now()).Run());
+      if (db->Changes() > 0) {
+        out.set_affected(out.affected() + 1);
+        if (out.job_ids_size() < 1000) out.add_job_ids(id);
+      }
+    }
+    return absl::OkStatus();
+  }));
   if (!paused) Notify();
   return out;
 }
 
 absl::StatusOr<v1::ControlResponse> Store::Retry(
     const v1::RetryRequest& request) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  std::vector<std::string> ids(request.job_ids().begin(),
-                               request.job_ids().end());
-  ASSIGN_OR_RETURN(auto targets,
-                   ResolveTargetLocked(db, request.sweep(), ids, false));
-  const int64_t now = Now();
   v1::ControlResponse out;
-  // Targets are in creation (= topological) order, so dependencies are
-  // re-evaluated before their dependents.
-  for (const auto& id : targets) {
-    ASSIGN_OR_RETURN(
-        Stmt q, db->Prepare("SELECT state, attempt FROM jobs WHERE id=?1"));
-    q.Bind(1, id);
-    ASSIGN_OR_RETURN(bool r, q.Step());
-    if (!r) continue;
-    const std::string state = q.Text(0);
-    const int64_t attempt = q.Int(1);
-    const bool eligible = state == "FAILED" || state == "UPSTREAM_FAILED" ||
-                          (!request.failed_only() && state == "CANCELLED");
-    if (!eligible) continue;
-    std::string next = "QUEUED";
-    ASSIGN_OR_RETURN(
-        Stmt d,
-        db->Prepare("SELECT o.state FROM job_deps d JOIN jobs o ON o.id = "
-                    "d.dep_id WHERE d.job_id=?1"));
-    d.Bind(1, id);
-    while (true) {
-      ASSIGN_OR_RETURN(bool rr, d.Step());
-      if (!rr) break;
-      const std::string ds = d.Text(0);
-      if (ds == "FAILED" || ds == "CANCELLED" || ds == "UPSTREAM_FAILED") {
-        next = "";
-        break;
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    std::vector<std::string> ids(request.job_ids().begin(),
+                                 request.job_ids().end());
+    ASSIGN_OR_RETURN(auto targets,
+                     ResolveTargetLocked(db, request.sweep(), ids, false));
+    const int64_t now = Now();
+    // Targets are in creation (= topological) order, so dependencies are
+    // re-evaluated before their dependents.
+    for (const auto& id : targets) {
+      ASSIGN_OR_RETURN(
+          Stmt q, db->Prepare("SELECT state, attempt FROM jobs WHERE id=?1"));
+      q.Bind(1, id);
+      ASSIGN_OR_RETURN(bool r, q.Step());
+      if (!r) continue;
+      const std::string state = q.Text(0);
+      const int64_t attempt = q.Int(1);
+      const bool eligible = state == "FAILED" || state == "UPSTREAM_FAILED" ||
+                            (!request.failed_only() && state == "CANCELLED");
+      if (!eligible) continue;
+      std::string next = "QUEUED";
+      ASSIGN_OR_RETURN(
+          Stmt d,
+          db->Prepare("SELECT o.state FROM job_deps d JOIN jobs o ON o.id = "
+                      "d.dep_id WHERE d.job_id=?1"));
+      d.Bind(1, id);
+      while (true) {
+        ASSIGN_OR_RETURN(bool rr, d.Step());
+        if (!rr) break;
+        const std::string ds = d.Text(0);
+        if (ds == "FAILED" || ds == "CANCELLED" || ds == "UPSTREAM_FAILED") {
+          next = "";
+          break;
+        }
+        if (ds != "SUCCEEDED") next = "BLOCKED";
       }
-      if (ds != "SUCCEEDED") next = "BLOCKED";
+      if (next.empty())
+        continue;  // a dependency stays failed: nothing to do yet
+      ASSIGN_OR_RETURN(
+          Stmt u,
+          db->Prepare("UPDATE jobs SET state=?2, error_count=0, lost_count=0, "
+                      "not_before_ms=0, message='retried', updated_at_ms=?3, "
+                      "finished_at_ms=NULL, lease_token=NULL, worker_id=NULL, "
+                      "resume_from_attempt=CASE WHEN ?4 THEN ?5 ELSE "
+                      "resume_from_attempt END WHERE id=?1"));
+      RETURN_IF_ERROR(u.Bind(1, id)
+                          .Bind(2, next)
+                          .Bind(3, now)
+                          .Bind(4, request.from_scratch() ? 1 : 0)
+                          .Bind(5, attempt + 1)
+                          .Run());
+      out.set_affected(out.affected() + 1);
+      if (out.job_ids_size() < 1000) out.add_job_ids(id);
     }
-    if (next.empty()) continue;  // a dependency stays failed: nothing to do yet
-    ASSIGN_OR_RETURN(
-        Stmt u,
-        db->Prepare(
-            "UPDATE jobs SET state=?2, error_count=0, lost_count=0, "
-            "not_before_ms=0, message='retried', updated_at_ms=?3, "
-            "finished_at_ms=NULL, lease_token=NULL, worker_id=NULL, "
-            "resume_from_attempt=CASE WHEN ?4 THEN ?5 ELSE resume_from_attempt "
-            "END WHERE id=?1"));
-    RETURN_IF_ERROR(u.Bind(1, id)
-                        .Bind(2, next)
-                        .Bind(3, now)
-                        .Bind(4, request.from_scratch() ? 1 : 0)
-                        .Bind(5, attempt + 1)
-                        .Run());
-    out.set_affected(out.affected() + 1);
-    if (out.job_ids_size() < 1000) out.add_job_ids(id);
-  }
-  RETURN_IF_ERROR(txn.Commit());
+    return absl::OkStatus();
+  }));
   Notify();
   return out;
 }
@@ -1098,13 +1113,7 @@ struct Store::GroupOp {
 };
 
 absl::Status Store::RunGrouped(const std::function<absl::Status(Db*)>& op) {
-  if (!config_.group_commit) {
-    std::lock_guard<std::mutex> lock(mu_);
-    Txn txn(writer_.get());
-    RETURN_IF_ERROR(txn.status());
-    RETURN_IF_ERROR(op(writer_.get()));
-    return txn.Commit();
-  }
+  if (!config_.group_commit) return WithWriteTxn(op);
   GroupOp me;
   me.fn = &op;
   std::unique_lock<std::mutex> g(group_mu_);
@@ -1118,18 +1127,14 @@ absl::Status Store::RunGrouped(const std::function<absl::Status(Db*)>& op) {
     std::vector<GroupOp*> batch;
     batch.swap(group_queue_);
     g.unlock();
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      Db* db = writer_.get();
-      Txn txn(db);
-      absl::Status s = txn.status();
-      if (s.ok()) {
-        for (GroupOp* p : batch) p->status = (*p->fn)(db);
-        s = txn.Commit();
-      }
-      if (!s.ok()) {
-        for (GroupOp* p : batch) p->status = s;
-      }
+    // Each operation's failure is its own; a failed BEGIN or COMMIT fails
+    // them all.
+    const absl::Status s = WithWriteTxn([&](Db* db) {
+      for (GroupOp* p : batch) p->status = (*p->fn)(db);
+      return absl::OkStatus();
+    });
+    if (!s.ok()) {
+      for (GroupOp* p : batch) p->status = s;
     }
     g.lock();
     for (GroupOp* p : batch) {
@@ -1196,195 +1201,199 @@ absl::StatusOr<std::optional<v1::Assignment>> Store::Claim(
         "worker.queues is empty: register at least one of gpu, cpu");
   }
   std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
   for (const auto& queue : queues) {
     // Several tries: a claimed eval whose checkpoint is missing is failed and
     // the next job is taken.
     for (int tries = 0; tries < 8; ++tries) {
-      Txn txn(db);
-      RETURN_IF_ERROR(txn.status());
-      const int64_t now = Now();
-      const std::string token = NewToken();
-      ASSIGN_OR_RETURN(Stmt s,
-                       db->Prepare("UPDATE jobs SET state='LEASED', "
-                                   "attempt=attempt+1, lease_token=?1, "
-                                   "lease_expires_at_ms=?2, worker_id=?3, "
-                                   "updated_at_ms=?4, progress_step=0, "
-                                   "progress_total=0, progress_phase='', "
-                                   "progress_message='', message='' "
-                                   "WHERE seq = (SELECT seq FROM jobs WHERE "
-                                   "state='QUEUED' AND paused=0 AND "
-                                   "queue=?5 AND not_before_ms <= ?4 AND ((?6 "
-                                   ">> (CASE kind WHEN 'collect' "
-                                   "THEN 1 WHEN 'train' THEN 2 ELSE 3 END)) & "
-                                   "1) = 1 ORDER BY priority DESC, "
-                                   "seq LIMIT 1) RETURNING id, attempt, kind, "
-                                   "payload, resume_from_attempt"));
-      s.Bind(1, token)
-          .Bind(2, now + config_.lease_ttl_ms)
-          .Bind(3, worker.worker_id())
-          .Bind(4, now)
-          .Bind(5, queue)
-          .Bind(6, static_cast<int64_t>(kind_mask));
-      ASSIGN_OR_RETURN(bool row, s.Step());
-      if (!row) break;  // nothing in this queue
-      v1::Assignment a;
-      a.mutable_lease()->set_job_id(s.Text(0));
-      a.mutable_lease()->set_attempt(static_cast<int32_t>(s.Int(1)));
-      a.mutable_lease()->set_token(token);
-      const std::string kind = s.Text(2);
-      a.set_kind(ParseJobKind(kind));
-      a.set_payload_json(s.Text(3));
-      const int64_t resume_from = s.Int(4);
-      a.set_heartbeat_interval_ms(config_.heartbeat_interval_ms);
-      a.set_lease_ttl_ms(config_.lease_ttl_ms);
-      a.set_queue(queue);
-      RETURN_IF_ERROR(s.Run());  // finish the RETURNING statement
-      s = Stmt();
-      const std::string job_id = a.lease().job_id();
-      std::string fail_message;
-      if (kind == "train") {
+      std::optional<v1::Assignment> claimed;
+      bool queue_empty = false;
+      std::string failed_job, fail_message;
+      RETURN_IF_ERROR(WithWriteTxnLocked([&](Db* db) -> absl::Status {
+        const int64_t now = Now();
+        const std::string token = NewToken();
         ASSIGN_OR_RETURN(
-            Stmt in,
-            db->Prepare(
-                "SELECT o.name, o.digest, o.size_bytes, d.dep_id "
-                "FROM job_deps d JOIN job_outputs o ON o.job_id = "
-                "d.dep_id WHERE d.job_id=?1 ORDER BY d.dep_id, o.name"));
-        in.Bind(1, job_id);
-        json payload = json::parse(a.payload_json(), nullptr, false);
-        std::map<std::string, std::string> collect_to_task;
-        if (payload.is_object() && payload["datasets"].is_array()) {
-          for (const auto& d : payload["datasets"]) {
-            collect_to_task[d.value("collect_job", "")] = d.value("task", "");
-          }
+            Stmt s, db->Prepare("UPDATE jobs SET state='LEASED', "
+                                "attempt=attempt+1, lease_token=?1, "
+                                "lease_expires_at_ms=?2, worker_id=?3, "
+                                "updated_at_ms=?4, progress_step=0, "
+                                "progress_total=0, progress_phase='', "
+                                "progress_message='', message='' "
+                                "WHERE seq = (SELECT seq FROM jobs WHERE "
+                                "state='QUEUED' AND paused=0 AND "
+                                "queue=?5 AND not_before_ms <= ?4 AND ((?6 "
+                                ">> (CASE kind WHEN 'collect' "
+                                "THEN 1 WHEN 'train' THEN 2 ELSE 3 END)) & "
+                                "1) = 1 ORDER BY priority DESC, "
+                                "seq LIMIT 1) RETURNING id, attempt, kind, "
+                                "payload, resume_from_attempt"));
+        s.Bind(1, token)
+            .Bind(2, now + config_.lease_ttl_ms)
+            .Bind(3, worker.worker_id())
+            .Bind(4, now)
+            .Bind(5, queue)
+            .Bind(6, static_cast<int64_t>(kind_mask));
+        ASSIGN_OR_RETURN(bool row, s.Step());
+        if (!row) {
+          queue_empty = true;
+          return absl::OkStatus();
         }
-        while (true) {
-          ASSIGN_OR_RETURN(bool r, in.Step());
-          if (!r) break;
-          auto* ref = a.add_inputs();
-          const std::string task = collect_to_task[in.Text(3)];
-          ref->set_name(in.Text(0) == "dataset" && !task.empty()
-                            ? "dataset/" + task
-                            : in.Text(0));
-          ref->set_digest(in.Text(1));
-          ref->set_size_bytes(in.Int(2));
-        }
-        ASSIGN_OR_RETURN(
-            Stmt ck,
-            db->Prepare("SELECT digest, size_bytes, step FROM checkpoints "
-                        "WHERE job_id=?1 AND state='committed' AND "
-                        "attempt >= ?2 ORDER BY step DESC LIMIT 1"));
-        ck.Bind(1, job_id).Bind(2, resume_from);
-        ASSIGN_OR_RETURN(bool has_ck, ck.Step());
-        if (has_ck) {
-          a.mutable_resume_checkpoint()->set_name("checkpoint");
-          a.mutable_resume_checkpoint()->set_digest(ck.Text(0));
-          a.mutable_resume_checkpoint()->set_size_bytes(ck.Int(1));
-          a.set_resume_step(ck.Int(2));
-          // The best so far (best checkpoints carry a score): a worker with
-          // a fresh cache needs it to finish with the same best model.
+        v1::Assignment a;
+        a.mutable_lease()->set_job_id(s.Text(0));
+        a.mutable_lease()->set_attempt(static_cast<int32_t>(s.Int(1)));
+        a.mutable_lease()->set_token(token);
+        const std::string kind = s.Text(2);
+        a.set_kind(ParseJobKind(kind));
+        a.set_payload_json(s.Text(3));
+        const int64_t resume_from = s.Int(4);
+        a.set_heartbeat_interval_ms(config_.heartbeat_interval_ms);
+        a.set_lease_ttl_ms(config_.lease_ttl_ms);
+        a.set_queue(queue);
+        RETURN_IF_ERROR(s.Run());  // finish the RETURNING statement
+        s = Stmt();
+        const std::string job_id = a.lease().job_id();
+        if (kind == "train") {
           ASSIGN_OR_RETURN(
-              Stmt bk,
+              Stmt in,
+              db->Prepare(
+                  "SELECT o.name, o.digest, o.size_bytes, d.dep_id "
+                  "FROM job_deps d JOIN job_outputs o ON o.job_id = "
+                  "d.dep_id WHERE d.job_id=?1 ORDER BY d.dep_id, o.name"));
+          in.Bind(1, job_id);
+          json payload = json::parse(a.payload_json(), nullptr, false);
+          std::map<std::string, std::string> collect_to_task;
+          if (payload.is_object() && payload["datasets"].is_array()) {
+            for (const auto& d : payload["datasets"]) {
+              collect_to_task[d.value("collect_job", "")] = d.value("task", "");
+            }
+          }
+          while (true) {
+            ASSIGN_OR_RETURN(bool r, in.Step());
+            if (!r) break;
+            auto* ref = a.add_inputs();
+            const std::string task = collect_to_task[in.Text(3)];
+            ref->set_name(in.Text(0) == "dataset" && !task.empty()
+                              ? "dataset/" + task
+                              : in.Text(0));
+            ref->set_digest(in.Text(1));
+            ref->set_size_bytes(in.Int(2));
+          }
+          ASSIGN_OR_RETURN(
+              Stmt ck,
               db->Prepare("SELECT digest, size_bytes, step FROM checkpoints "
                           "WHERE job_id=?1 AND state='committed' AND "
-                          "attempt >= ?2 AND score IS NOT NULL AND step <= ?3 "
-                          "ORDER BY step DESC LIMIT 1"));
-          bk.Bind(1, job_id).Bind(2, resume_from).Bind(3, a.resume_step());
-          ASSIGN_OR_RETURN(bool has_best, bk.Step());
-          if (has_best) {
-            a.mutable_resume_best_checkpoint()->set_name("best_checkpoint");
-            a.mutable_resume_best_checkpoint()->set_digest(bk.Text(0));
-            a.mutable_resume_best_checkpoint()->set_size_bytes(bk.Int(1));
-            a.set_resume_best_step(bk.Int(2));
+                          "attempt >= ?2 ORDER BY step DESC LIMIT 1"));
+          ck.Bind(1, job_id).Bind(2, resume_from);
+          ASSIGN_OR_RETURN(bool has_ck, ck.Step());
+          if (has_ck) {
+            a.mutable_resume_checkpoint()->set_name("checkpoint");
+            a.mutable_resume_checkpoint()->set_digest(ck.Text(0));
+            a.mutable_resume_checkpoint()->set_size_bytes(ck.Int(1));
+            a.set_resume_step(ck.Int(2));
+            // The best so far (best checkpoints carry a score): a worker with
+            // a fresh cache needs it to finish with the same best model.
+            ASSIGN_OR_RETURN(
+                Stmt bk,
+                db->Prepare(
+                    "SELECT digest, size_bytes, step FROM checkpoints "
+                    "WHERE job_id=?1 AND state='committed' AND "
+                    "attempt >= ?2 AND score IS NOT NULL AND step <= ?3 "
+                    "ORDER BY step DESC LIMIT 1"));
+            bk.Bind(1, job_id).Bind(2, resume_from).Bind(3, a.resume_step());
+            ASSIGN_OR_RETURN(bool has_best, bk.Step());
+            if (has_best) {
+              a.mutable_resume_best_checkpoint()->set_name("best_checkpoint");
+              a.mutable_resume_best_checkpoint()->set_digest(bk.Text(0));
+              a.mutable_resume_best_checkpoint()->set_size_bytes(bk.Int(1));
+              a.set_resume_best_step(bk.Int(2));
+            }
           }
-        }
-      } else if (kind == "eval") {
-        json payload = json::parse(a.payload_json(), nullptr, false);
-        const std::string train_job =
-            payload.is_object() ? payload.value("train_job", "") : "";
-        const bool best = !payload.is_object() ||
-                          payload.value("checkpoint", "best") == "best";
-        ASSIGN_OR_RETURN(
-            Stmt ck,
-            db->Prepare(
-                best
-                    ? "SELECT digest, size_bytes, step, id FROM checkpoints "
-                      "WHERE job_id=?1 AND state='committed' ORDER BY score IS "
-                      "NULL, score DESC, step DESC LIMIT 1"
-                    : "SELECT digest, size_bytes, step, id FROM checkpoints "
-                      "WHERE job_id=?1 AND state='committed' ORDER BY step "
-                      "DESC "
-                      "LIMIT 1"));
-        ck.Bind(1, train_job);
-        ASSIGN_OR_RETURN(bool has_ck, ck.Step());
-        if (has_ck) {
-          auto* ref = a.add_inputs();
-          ref->set_name("checkpoint");
-          ref->set_digest(ck.Text(0));
-          ref->set_size_bytes(ck.Int(1));
-          a.set_resume_step(ck.Int(2));
-        } else {
+        } else if (kind == "eval") {
+          json payload = json::parse(a.payload_json(), nullptr, false);
+          const std::string train_job =
+              payload.is_object() ? payload.value("train_job", "") : "";
+          const bool best = !payload.is_object() ||
+                            payload.value("checkpoint", "best") == "best";
           ASSIGN_OR_RETURN(
-              Stmt o,
-              db->Prepare("SELECT digest, size_bytes FROM job_outputs WHERE "
-                          "job_id=?1 AND name='checkpoint'"));
-          o.Bind(1, train_job);
-          ASSIGN_OR_RETURN(bool has_out, o.Step());
-          if (has_out) {
+              Stmt ck,
+              db->Prepare(
+                  best ? "SELECT digest, size_bytes, step, id FROM checkpoints "
+                         "WHERE job_id=?1 AND state='committed' ORDER BY score "
+                         "IS NULL, score DESC, step DESC LIMIT 1"
+                       : "SELECT digest, size_bytes, step, id FROM checkpoints "
+                         "WHERE job_id=?1 AND state='committed' ORDER BY step "
+                         "DESC LIMIT 1"));
+          ck.Bind(1, train_job);
+          ASSIGN_OR_RETURN(bool has_ck, ck.Step());
+          if (has_ck) {
             auto* ref = a.add_inputs();
             ref->set_name("checkpoint");
-            ref->set_digest(o.Text(0));
-            ref->set_size_bytes(o.Int(1));
+            ref->set_digest(ck.Text(0));
+            ref->set_size_bytes(ck.Int(1));
+            a.set_resume_step(ck.Int(2));
           } else {
-            fail_message =
-                absl::StrCat("train job ", train_job,
-                             " has no committed checkpoint to evaluate");
+            ASSIGN_OR_RETURN(
+                Stmt o,
+                db->Prepare("SELECT digest, size_bytes FROM job_outputs WHERE "
+                            "job_id=?1 AND name='checkpoint'"));
+            o.Bind(1, train_job);
+            ASSIGN_OR_RETURN(bool has_out, o.Step());
+            if (has_out) {
+              auto* ref = a.add_inputs();
+              ref->set_name("checkpoint");
+              ref->set_digest(o.Text(0));
+              ref->set_size_bytes(o.Int(1));
+            } else {
+              fail_message =
+                  absl::StrCat("train job ", train_job,
+                               " has no committed checkpoint to evaluate");
+            }
           }
         }
-      }
-      json inputs = json::array();
-      for (const auto& in : a.inputs()) inputs.push_back(in.digest());
-      for (const auto* ref :
-           {&a.resume_checkpoint(), &a.resume_best_checkpoint()}) {
-        if (!ref->digest().empty()) inputs.push_back(ref->digest());
-      }
-      ASSIGN_OR_RETURN(
-          Stmt at,
-          db->Prepare("INSERT OR REPLACE INTO attempts(job_id, attempt, "
-                      "worker_id, lease_token, outcome, started_at_ms, "
-                      "inputs) VALUES (?1,?2,?3,?4,'ATTEMPT_ACTIVE',?5,?6)"));
-      RETURN_IF_ERROR(at.Bind(1, job_id)
-                          .Bind(2, a.lease().attempt())
-                          .Bind(3, worker.worker_id())
-                          .Bind(4, token)
-                          .Bind(5, now)
-                          .Bind(6, inputs.dump())
-                          .Run());
-      if (!fail_message.empty()) {
+        json inputs = json::array();
+        for (const auto& in : a.inputs()) inputs.push_back(in.digest());
+        for (const auto* ref :
+             {&a.resume_checkpoint(), &a.resume_best_checkpoint()}) {
+          if (!ref->digest().empty()) inputs.push_back(ref->digest());
+        }
         ASSIGN_OR_RETURN(
-            Stmt f, db->Prepare("UPDATE jobs SET state='FAILED', message=?2, "
-                                "lease_token=NULL, finished_at_ms=?3, "
-                                "updated_at_ms=?3 WHERE id=?1"));
-        RETURN_IF_ERROR(
-            f.Bind(1, job_id).Bind(2, fail_message).Bind(3, now).Run());
-        ASSIGN_OR_RETURN(
-            Stmt fa,
-            db->Prepare("UPDATE attempts SET outcome='EXITED_ERROR', "
-                        "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
-                        "attempt=?2"));
-        RETURN_IF_ERROR(fa.Bind(1, job_id)
+            Stmt at,
+            db->Prepare("INSERT OR REPLACE INTO attempts(job_id, attempt, "
+                        "worker_id, lease_token, outcome, started_at_ms, "
+                        "inputs) VALUES (?1,?2,?3,?4,'ATTEMPT_ACTIVE',?5,?6)"));
+        RETURN_IF_ERROR(at.Bind(1, job_id)
                             .Bind(2, a.lease().attempt())
-                            .Bind(3, now)
-                            .Bind(4, fail_message)
+                            .Bind(3, worker.worker_id())
+                            .Bind(4, token)
+                            .Bind(5, now)
+                            .Bind(6, inputs.dump())
                             .Run());
-        RETURN_IF_ERROR(PropagateFailureLocked(job_id, "FAILED"));
-        RETURN_IF_ERROR(txn.Commit());
-        MT_LOG(WARNING) << "job " << job_id
-                        << " failed at claim: " << fail_message;
-        continue;
-      }
-      RETURN_IF_ERROR(txn.Commit());
-      return std::optional<v1::Assignment>(std::move(a));
+        if (!fail_message.empty()) {
+          ASSIGN_OR_RETURN(
+              Stmt f, db->Prepare("UPDATE jobs SET state='FAILED', message=?2, "
+                                  "lease_token=NULL, finished_at_ms=?3, "
+                                  "updated_at_ms=?3 WHERE id=?1"));
+          RETURN_IF_ERROR(
+              f.Bind(1, job_id).Bind(2, fail_message).Bind(3, now).Run());
+          ASSIGN_OR_RETURN(
+              Stmt fa,
+              db->Prepare("UPDATE attempts SET outcome='EXITED_ERROR', "
+                          "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
+                          "attempt=?2"));
+          RETURN_IF_ERROR(fa.Bind(1, job_id)
+                              .Bind(2, a.lease().attempt())
+                              .Bind(3, now)
+                              .Bind(4, fail_message)
+                              .Run());
+          failed_job = job_id;
+          return PropagateFailureLocked(job_id, "FAILED");
+        }
+        claimed = std::move(a);
+        return absl::OkStatus();
+      }));
+      if (claimed) return claimed;
+      if (queue_empty) break;  // nothing (more) in this queue
+      MT_LOG(WARNING) << "job " << failed_job
+                      << " failed at claim: " << fail_message;
     }
   }
   return std::optional<v1::Assignment>();
@@ -1464,29 +1473,27 @@ absl::StatusOr<int> Store::ReportMetrics(
         absl::StrCat("ReportMetrics carries ", request.metrics_size(),
                      " points; send at most 10000 per call"));
   }
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
-  const int64_t now = Now();
-  for (const auto& m : request.metrics()) {
-    if (m.key().empty())
-      return absl::InvalidArgumentError("metric key is empty");
-    if (!std::isfinite(m.value())) continue;  // NaN/inf are not stored
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare("INSERT OR REPLACE INTO metrics(job_id, key, step, "
-                    "attempt, value, time_ms) VALUES (?1,?2,?3,?4,?5,?6)"));
-    RETURN_IF_ERROR(s.Bind(1, request.lease().job_id())
-                        .Bind(2, m.key())
-                        .Bind(3, m.step())
-                        .Bind(4, request.lease().attempt())
-                        .Bind(5, m.value())
-                        .Bind(6, m.time_ms() > 0 ? m.time_ms() : now)
-                        .Run());
-  }
-  RETURN_IF_ERROR(txn.Commit());
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
+    const int64_t now = Now();
+    for (const auto& m : request.metrics()) {
+      if (m.key().empty())
+        return absl::InvalidArgumentError("metric key is empty");
+      if (!std::isfinite(m.value())) continue;  // NaN/inf are not stored
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare("INSERT OR REPLACE INTO metrics(job_id, key, step, "
+                      "attempt, value, time_ms) VALUES (?1,?2,?3,?4,?5,?6)"));
+      RETURN_IF_ERROR(s.Bind(1, request.lease().job_id())
+                          .Bind(2, m.key())
+                          .Bind(3, m.step())
+                          .Bind(4, request.lease().attempt())
+                          .Bind(5, m.value())
+                          .Bind(6, m.time_ms() > 0 ? m.time_ms() : now)
+                          .Run());
+    }
+    return absl::OkStatus();
+  }));
   return request.metrics_size();
 }
 
@@ -1495,90 +1502,86 @@ absl::StatusOr<int> Store::AppendLogs(const v1::AppendLogsRequest& request) {
     return absl::InvalidArgumentError(
         "AppendLogs: at most 10000 lines per call");
   }
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
-  const int64_t now = Now();
-  for (const auto& line : request.lines()) {
-    ASSIGN_OR_RETURN(
-        Stmt s,
-        db->Prepare("INSERT INTO job_logs(job_id, attempt, time_ms, line) "
-                    "VALUES (?1,?2,?3,?4)"));
-    RETURN_IF_ERROR(s.Bind(1, request.lease().job_id())
-                        .Bind(2, request.lease().attempt())
-                        .Bind(3, now)
-                        .Bind(4, line)
-                        .Run());
-  }
-  RETURN_IF_ERROR(txn.Commit());
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
+    const int64_t now = Now();
+    for (const auto& line : request.lines()) {
+      ASSIGN_OR_RETURN(
+          Stmt s,
+          db->Prepare("INSERT INTO job_logs(job_id, attempt, time_ms, line) "
+                      "VALUES (?1,?2,?3,?4)"));
+      RETURN_IF_ERROR(s.Bind(1, request.lease().job_id())
+                          .Bind(2, request.lease().attempt())
+                          .Bind(3, now)
+                          .Bind(4, line)
+                          .Run());
+    }
+    return absl::OkStatus();
+  }));
   return request.lines_size();
 }
 
 absl::StatusOr<v1::CommitCheckpointResponse> Store::CommitCheckpoint(
     const v1::CommitCheckpointRequest& request) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
-  const std::string& digest = request.artifact().digest();
-  ASSIGN_OR_RETURN(
-      Stmt a,
-      db->Prepare("SELECT size_bytes FROM artifacts WHERE digest=?1 AND "
-                  "state='live'"));
-  a.Bind(1, digest);
-  ASSIGN_OR_RETURN(bool has, a.Step());
-  if (!has) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("checkpoint artifact ", digest,
-                     " is not uploaded; upload it (ArtifactService.Upload) "
-                     "before CommitCheckpoint"));
-  }
-  const int64_t size = a.Int(0);
-  a = Stmt();
-  json metrics = json::object();
-  if (!request.metrics_json().empty()) {
-    metrics = json::parse(request.metrics_json(), nullptr, false);
-    if (metrics.is_discarded() || !metrics.is_object()) {
-      return absl::InvalidArgumentError("metrics_json must be a JSON object");
-    }
-  }
-  const std::string id =
-      absl::StrCat("ckpt-", request.lease().job_id(), "-", request.step());
-  ASSIGN_OR_RETURN(
-      Stmt s,
-      db->Prepare("INSERT OR REPLACE INTO checkpoints(id, job_id, attempt, "
-                  "step, digest, size_bytes, metrics, score, state, "
-                  "created_at_ms) VALUES (?1,?2,?3,?4,?5,?6,?7,?8,"
-                  "'committed',?9)"));
-  s.Bind(1, id)
-      .Bind(2, request.lease().job_id())
-      .Bind(3, request.lease().attempt())
-      .Bind(4, request.step())
-      .Bind(5, digest)
-      .Bind(6, size)
-      .Bind(7, metrics.dump());
-  if (request.has_score()) {
-    s.Bind(8, request.score());
-  } else {
-    s.BindNull(8);
-  }
-  RETURN_IF_ERROR(s.Bind(9, Now()).Run());
   v1::CommitCheckpointResponse out;
-  out.set_checkpoint_id(id);
-  if (request.has_score()) {
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    RETURN_IF_ERROR(CheckLeaseLocked(request.lease(), nullptr));
+    const std::string& digest = request.artifact().digest();
     ASSIGN_OR_RETURN(
-        Stmt b,
-        db->Prepare("SELECT id FROM checkpoints WHERE job_id=?1 AND "
-                    "state='committed' ORDER BY score IS NULL, score DESC, "
-                    "step DESC LIMIT 1"));
-    b.Bind(1, request.lease().job_id());
-    ASSIGN_OR_RETURN(bool r, b.Step());
-    out.set_is_best(r && b.Text(0) == id);
-  }
-  RETURN_IF_ERROR(txn.Commit());
+        Stmt a,
+        db->Prepare("SELECT size_bytes FROM artifacts WHERE digest=?1 AND "
+                    "state='live'"));
+    a.Bind(1, digest);
+    ASSIGN_OR_RETURN(bool has, a.Step());
+    if (!has) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("checkpoint artifact ", digest,
+                       " is not uploaded; upload it (ArtifactService.Upload) "
+                       "before CommitCheckpoint"));
+    }
+    const int64_t size = a.Int(0);
+    a = Stmt();
+    json metrics = json::object();
+    if (!request.metrics_json().empty()) {
+      metrics = json::parse(request.metrics_json(), nullptr, false);
+      if (metrics.is_discarded() || !metrics.is_object()) {
+        return absl::InvalidArgumentError("metrics_json must be a JSON object");
+      }
+    }
+    const std::string id =
+        absl::StrCat("ckpt-", request.lease().job_id(), "-", request.step());
+    ASSIGN_OR_RETURN(
+        Stmt s,
+        db->Prepare("INSERT OR REPLACE INTO checkpoints(id, job_id, attempt, "
+                    "step, digest, size_bytes, metrics, score, state, "
+                    "created_at_ms) VALUES (?1,?2,?3,?4,?5,?6,?7,?8,"
+                    "'committed',?9)"));
+    s.Bind(1, id)
+        .Bind(2, request.lease().job_id())
+        .Bind(3, request.lease().attempt())
+        .Bind(4, request.step())
+        .Bind(5, digest)
+        .Bind(6, size)
+        .Bind(7, metrics.dump());
+    if (request.has_score()) {
+      s.Bind(8, request.score());
+    } else {
+      s.BindNull(8);
+    }
+    RETURN_IF_ERROR(s.Bind(9, Now()).Run());
+    out.set_checkpoint_id(id);
+    if (request.has_score()) {
+      ASSIGN_OR_RETURN(
+          Stmt b,
+          db->Prepare("SELECT id FROM checkpoints WHERE job_id=?1 AND "
+                      "state='committed' ORDER BY score IS NULL, score DESC, "
+                      "step DESC LIMIT 1"));
+      b.Bind(1, request.lease().job_id());
+      ASSIGN_OR_RETURN(bool r, b.Step());
+      out.set_is_best(r && b.Text(0) == id);
+    }
+    return absl::OkStatus();
+  }));
   return out;
 }
 
@@ -1662,196 +1665,195 @@ absl::Status Store::RequeueOrFailLocked(const std::string& job_id,
 absl::StatusOr<v1::ReportResultResponse> Store::ReportResult(
     const v1::ReportResultRequest& request) {
   const v1::Lease& lease = request.lease();
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  const int64_t now = Now();
-  std::string expected_outcome;
-  switch (request.outcome()) {
-    case v1::ReportResultRequest::SUCCEEDED:
-      expected_outcome = "EXITED_OK";
-      break;
-    case v1::ReportResultRequest::FAILED:
-      expected_outcome = "EXITED_ERROR";
-      break;
-    case v1::ReportResultRequest::PREEMPTED:
-      expected_outcome = "PREEMPTED";
-      break;
-    case v1::ReportResultRequest::CANCELLED:
-      expected_outcome = "CANCELLED_ACK";
-      break;
-    default:
-      return absl::InvalidArgumentError("ReportResult.outcome is required");
-  }
-  // Idempotent replay: the same attempt already ended with this outcome.
-  {
-    ASSIGN_OR_RETURN(
-        Stmt a, db->Prepare("SELECT outcome, lease_token FROM attempts WHERE "
-                            "job_id=?1 AND attempt=?2"));
-    a.Bind(1, lease.job_id()).Bind(2, lease.attempt());
-    ASSIGN_OR_RETURN(bool row, a.Step());
-    if (row && a.Text(1) == lease.token() && a.Text(0) == expected_outcome) {
-      a = Stmt();
-      ASSIGN_OR_RETURN(Stmt j,
-                       db->Prepare("SELECT state FROM jobs WHERE id=?1"));
-      j.Bind(1, lease.job_id());
-      ASSIGN_OR_RETURN(bool jr, j.Step());
-      v1::ReportResultResponse out;
-      out.set_duplicate(true);
-      out.set_state(jr ? ParseJobState(j.Text(0)) : v1::JOB_STATE_UNSPECIFIED);
-      return out;
+  v1::ReportResultResponse out;
+  bool replayed = false;
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    const int64_t now = Now();
+    std::string expected_outcome;
+    switch (request.outcome()) {
+      case v1::ReportResultRequest::SUCCEEDED:
+        expected_outcome = "EXITED_OK";
+        break;
+      case v1::ReportResultRequest::FAILED:
+        expected_outcome = "EXITED_ERROR";
+        break;
+      case v1::ReportResultRequest::PREEMPTED:
+        expected_outcome = "PREEMPTED";
+        break;
+      case v1::ReportResultRequest::CANCELLED:
+        expected_outcome = "CANCELLED_ACK";
+        break;
+      default:
+        return absl::InvalidArgumentError("ReportResult.outcome is required");
     }
-  }
-  std::string state;
-  RETURN_IF_ERROR(CheckLeaseLocked(lease, &state));
-  const std::string& job_id = lease.job_id();
-  if (request.outcome() == v1::ReportResultRequest::SUCCEEDED) {
-    for (const auto& o : request.outputs()) {
+    // Idempotent replay: the same attempt already ended with this outcome.
+    {
+      ASSIGN_OR_RETURN(
+          Stmt a, db->Prepare("SELECT outcome, lease_token FROM attempts WHERE "
+                              "job_id=?1 AND attempt=?2"));
+      a.Bind(1, lease.job_id()).Bind(2, lease.attempt());
+      ASSIGN_OR_RETURN(bool row, a.Step());
+      if (row && a.Text(1) == lease.token() && a.Text(0) == expected_outcome) {
+        a = Stmt();
+        ASSIGN_OR_RETURN(Stmt j,
+                         db->Prepare("SELECT state FROM jobs WHERE id=?1"));
+        j.Bind(1, lease.job_id());
+        ASSIGN_OR_RETURN(bool jr, j.Step());
+        out.set_duplicate(true);
+        out.set_state(jr ? ParseJobState(j.Text(0))
+                         : v1::JOB_STATE_UNSPECIFIED);
+        replayed = true;
+        return absl::OkStatus();
+      }
+    }
+    std::string state;
+    RETURN_IF_ERROR(CheckLeaseLocked(lease, &state));
+    const std::string& job_id = lease.job_id();
+    if (request.outcome() == v1::ReportResultRequest::SUCCEEDED) {
+      for (const auto& o : request.outputs()) {
+        ASSIGN_OR_RETURN(
+            Stmt a,
+            db->Prepare("SELECT size_bytes FROM artifacts WHERE digest=?1 AND "
+                        "state='live'"));
+        a.Bind(1, o.digest());
+        ASSIGN_OR_RETURN(bool has, a.Step());
+        if (!has) {
+          return absl::FailedPreconditionError(
+              absl::StrCat("output '", o.name(), "' (", o.digest(),
+                           ") is not uploaded; upload it first"));
+        }
+        const int64_t size = a.Int(0);
+        a = Stmt();
+        ASSIGN_OR_RETURN(
+            Stmt ins,
+            db->Prepare("INSERT OR REPLACE INTO job_outputs(job_id, name, "
+                        "digest, size_bytes) VALUES (?1,?2,?3,?4)"));
+        RETURN_IF_ERROR(ins.Bind(1, job_id)
+                            .Bind(2, o.name())
+                            .Bind(3, o.digest())
+                            .Bind(4, size)
+                            .Run());
+      }
+      if (lease.job_id().rfind("c-", 0) == 0) {
+        bool has_dataset = false;
+        for (const auto& o : request.outputs())
+          has_dataset |= o.name() == "dataset";
+        if (!has_dataset) {
+          return absl::InvalidArgumentError(
+              absl::StrCat("collect job ", lease.job_id(),
+                           " reported SUCCEEDED without its output {name: "
+                           "\"dataset\", digest}; upload the "
+                           "dataset and list it in outputs"));
+        }
+      }
+      for (const auto& r : request.results()) {
+        if (r.task().empty() || r.metric().empty()) {
+          return absl::InvalidArgumentError(
+              "every result needs task and metric");
+        }
+        if (!std::isfinite(r.value())) {
+          return absl::InvalidArgumentError(absl::StrCat(
+              "result ", r.task(), "/", r.metric(), " is not finite"));
+        }
+        ASSIGN_OR_RETURN(
+            Stmt ins,
+            db->Prepare("INSERT OR REPLACE INTO results(job_id, task, split, "
+                        "metric, value, episodes, attempt) VALUES "
+                        "(?1,?2,?3,?4,?5,?6,?7)"));
+        RETURN_IF_ERROR(ins.Bind(1, job_id)
+                            .Bind(2, r.task())
+                            .Bind(3, r.split())
+                            .Bind(4, r.metric())
+                            .Bind(5, r.value())
+                            .Bind(6, r.episodes())
+                            .Bind(7, lease.attempt())
+                            .Run());
+      }
       ASSIGN_OR_RETURN(
           Stmt a,
-          db->Prepare("SELECT size_bytes FROM artifacts WHERE digest=?1 AND "
-                      "state='live'"));
-      a.Bind(1, o.digest());
-      ASSIGN_OR_RETURN(bool has, a.Step());
-      if (!has) {
-        return absl::FailedPreconditionError(
-            absl::StrCat("output '", o.name(), "' (", o.digest(),
-                         ") is not uploaded; upload it first"));
-      }
-      const int64_t size = a.Int(0);
-      a = Stmt();
-      ASSIGN_OR_RETURN(
-          Stmt ins,
-          db->Prepare("INSERT OR REPLACE INTO job_outputs(job_id, name, "
-                      "digest, size_bytes) VALUES (?1,?2,?3,?4)"));
-      RETURN_IF_ERROR(ins.Bind(1, job_id)
-                          .Bind(2, o.name())
-                          .Bind(3, o.digest())
-                          .Bind(4, size)
+          db->Prepare(
+              "UPDATE attempts SET outcome='EXITED_OK', ended_at_ms=?3, "
+              "exit_code=?4, message=?5, provenance=?6 WHERE job_id=?1 "
+              "AND attempt=?2"));
+      RETURN_IF_ERROR(a.Bind(1, job_id)
+                          .Bind(2, lease.attempt())
+                          .Bind(3, now)
+                          .Bind(4, request.exit_code())
+                          .Bind(5, request.message())
+                          .Bind(6, JsonOr(request.provenance_json(), "{}"))
                           .Run());
-    }
-    if (lease.job_id().rfind("c-", 0) == 0) {
-      bool has_dataset = false;
-      for (const auto& o : request.outputs())
-        has_dataset |= o.name() == "dataset";
-      if (!has_dataset) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("collect job ", lease.job_id(),
-                         " reported SUCCEEDED without its output {name: "
-                         "\"dataset\", digest}; upload the "
-                         "dataset and list it in outputs"));
-      }
-    }
-    for (const auto& r : request.results()) {
-      if (r.task().empty() || r.metric().empty()) {
-        return absl::InvalidArgumentError("every result needs task and metric");
-      }
-      if (!std::isfinite(r.value())) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "result ", r.task(), "/", r.metric(), " is not finite"));
-      }
       ASSIGN_OR_RETURN(
-          Stmt ins,
-          db->Prepare("INSERT OR REPLACE INTO results(job_id, task, split, "
-                      "metric, value, episodes, attempt) VALUES "
-                      "(?1,?2,?3,?4,?5,?6,?7)"));
-      RETURN_IF_ERROR(ins.Bind(1, job_id)
-                          .Bind(2, r.task())
-                          .Bind(3, r.split())
-                          .Bind(4, r.metric())
-                          .Bind(5, r.value())
-                          .Bind(6, r.episodes())
-                          .Bind(7, lease.attempt())
+          Stmt u,
+          db->Prepare("UPDATE jobs SET state='SUCCEEDED', lease_token=NULL, "
+                      "lease_expires_at_ms=NULL, message=?2, summary=?3, "
+                      "finished_at_ms=?4, updated_at_ms=?4 WHERE id=?1"));
+      RETURN_IF_ERROR(u.Bind(1, job_id)
+                          .Bind(2, request.message())
+                          .Bind(3, JsonOr(request.summary_json(), "{}"))
+                          .Bind(4, now)
                           .Run());
+      RETURN_IF_ERROR(UnblockDependentsLocked(job_id));
+    } else if (request.outcome() == v1::ReportResultRequest::FAILED) {
+      std::string msg = request.message().empty() ? "worker reported an error"
+                                                  : request.message();
+      if (request.exit_code() != 0)
+        msg += absl::StrCat(" (exit code ", request.exit_code(), ")");
+      RETURN_IF_ERROR(RequeueOrFailLocked(job_id, "EXITED_ERROR", true, false,
+                                          !request.retryable(), msg));
+    } else if (request.outcome() == v1::ReportResultRequest::PREEMPTED) {
+      RETURN_IF_ERROR(RequeueOrFailLocked(job_id, "PREEMPTED", false, false,
+                                          false,
+                                          "preempted: " + request.message()));
+    } else {
+      ASSIGN_OR_RETURN(
+          Stmt a, db->Prepare("UPDATE attempts SET outcome='CANCELLED_ACK', "
+                              "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
+                              "attempt=?2"));
+      RETURN_IF_ERROR(a.Bind(1, job_id)
+                          .Bind(2, lease.attempt())
+                          .Bind(3, now)
+                          .Bind(4, request.message())
+                          .Run());
+      ASSIGN_OR_RETURN(
+          Stmt u,
+          db->Prepare("UPDATE jobs SET state='CANCELLED', lease_token=NULL, "
+                      "lease_expires_at_ms=NULL, finished_at_ms=?2, "
+                      "updated_at_ms=?2, message=CASE WHEN state='CANCELLING' "
+                      "THEN message ELSE 'cancelled by the worker' END WHERE "
+                      "id=?1"));
+      RETURN_IF_ERROR(u.Bind(1, job_id).Bind(2, now).Run());
+      RETURN_IF_ERROR(PropagateFailureLocked(job_id, "was CANCELLED"));
     }
-    ASSIGN_OR_RETURN(
-        Stmt a,
-        db->Prepare("UPDATE attempts SET outcome='EXITED_OK', ended_at_ms=?3, "
-                    "exit_code=?4, message=?5, provenance=?6 WHERE job_id=?1 "
-                    "AND attempt=?2"));
-    RETURN_IF_ERROR(a.Bind(1, job_id)
-                        .Bind(2, lease.attempt())
-                        .Bind(3, now)
-                        .Bind(4, request.exit_code())
-                        .Bind(5, request.message())
-                        .Bind(6, JsonOr(request.provenance_json(), "{}"))
-                        .Run());
-    ASSIGN_OR_RETURN(
-        Stmt u,
-        db->Prepare("UPDATE jobs SET state='SUCCEEDED', lease_token=NULL, "
-                    "lease_expires_at_ms=NULL, message=?2, summary=?3, "
-                    "finished_at_ms=?4, updated_at_ms=?4 WHERE id=?1"));
-    RETURN_IF_ERROR(u.Bind(1, job_id)
-                        .Bind(2, request.message())
-                        .Bind(3, JsonOr(request.summary_json(), "{}"))
-                        .Bind(4, now)
-                        .Run());
-    RETURN_IF_ERROR(UnblockDependentsLocked(job_id));
-  } else if (request.outcome() == v1::ReportResultRequest::FAILED) {
-    std::string msg = request.message().empty() ? "worker reported an error"
-                                                : request.message();
-    if (request.exit_code() != 0)
-      msg += absl::StrCat(" (exit code ", request.exit_code(), ")");
-    RETURN_IF_ERROR(RequeueOrFailLocked(job_id, "EXITED_ERROR", true, false,
-                                        !request.retryable(), msg));
-  } else if (request.outcome() == v1::ReportResultRequest::PREEMPTED) {
-    RETURN_IF_ERROR(RequeueOrFailLocked(job_id, "PREEMPTED", false, false,
-                                        false,
-                                        "preempted: " + request.message()));
-  } else {
-    ASSIGN_OR_RETURN(
-        Stmt a, db->Prepare("UPDATE attempts SET outcome='CANCELLED_ACK', "
-                            "ended_at_ms=?3, message=?4 WHERE job_id=?1 AND "
-                            "attempt=?2"));
-    RETURN_IF_ERROR(a.Bind(1, job_id)
-                        .Bind(2, lease.attempt())
-                        .Bind(3, now)
-                        .Bind(4, request.message())
-                        .Run());
-    ASSIGN_OR_RETURN(
-        Stmt u,
-        db->Prepare("UPDATE jobs SET state='CANCELLED', lease_token=NULL, "
-                    "lease_expires_at_ms=NULL, finished_at_ms=?2, "
-                    "updated_at_ms=?2, message=CASE WHEN state='CANCELLING' "
-                    "THEN message ELSE 'cancelled by the worker' END WHERE "
-                    "id=?1"));
-    RETURN_IF_ERROR(u.Bind(1, job_id).Bind(2, now).Run());
-    RETURN_IF_ERROR(PropagateFailureLocked(job_id, "was CANCELLED"));
-  }
-  ASSIGN_OR_RETURN(Stmt j, db->Prepare("SELECT state FROM jobs WHERE id=?1"));
-  j.Bind(1, job_id);
-  ASSIGN_OR_RETURN(bool jr, j.Step());
-  v1::ReportResultResponse out;
-  out.set_state(jr ? ParseJobState(j.Text(0)) : v1::JOB_STATE_UNSPECIFIED);
-  j = Stmt();
-  RETURN_IF_ERROR(txn.Commit());
-  Notify();
+    ASSIGN_OR_RETURN(Stmt j, db->Prepare("SELECT state FROM jobs WHERE id=?1"));
+    j.Bind(1, job_id);
+    ASSIGN_OR_RETURN(bool jr, j.Step());
+    out.set_state(jr ? ParseJobState(j.Text(0)) : v1::JOB_STATE_UNSPECIFIED);
+    return absl::OkStatus();
+  }));
+  if (!replayed) Notify();
   return out;
 }
 
 absl::StatusOr<std::vector<std::string>> Store::LoseLeases(
     const std::string& select_ids, const std::function<void(Stmt&)>& bind,
     const std::string& message) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
   std::vector<std::string> ids;
-  {
-    ASSIGN_OR_RETURN(Stmt s, db->Prepare(select_ids));
-    bind(s);
-    while (true) {
-      ASSIGN_OR_RETURN(bool r, s.Step());
-      if (!r) break;
-      ids.push_back(s.Text(0));
+  RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
+    {
+      ASSIGN_OR_RETURN(Stmt s, db->Prepare(select_ids));
+      bind(s);
+      while (true) {
+        ASSIGN_OR_RETURN(bool r, s.Step());
+        if (!r) break;
+        ids.push_back(s.Text(0));
+      }
     }
-  }
-  for (const auto& id : ids) {
-    RETURN_IF_ERROR(
-        RequeueOrFailLocked(id, "LOST", false, true, false, message));
-  }
-  RETURN_IF_ERROR(txn.Commit());
+    for (const auto& id : ids) {
+      RETURN_IF_ERROR(
+          RequeueOrFailLocked(id, "LOST", false, true, false, message));
+    }
+    return absl::OkStatus();
+  }));
   if (!ids.empty()) Notify();
   return ids;
 }
@@ -1938,54 +1940,57 @@ absl::StatusOr<v1::StatArtifactResponse> Store::StatArtifact(
 absl::StatusOr<std::vector<std::string>> Store::MarkGarbage(int64_t min_age_ms,
                                                             int* checkpoints,
                                                             bool dry_run) {
-  std::lock_guard<std::mutex> lock(mu_);
-  Db* db = writer_.get();
-  Txn txn(db);
-  RETURN_IF_ERROR(txn.status());
-  // Retention: keep the best (by score) and the latest committed checkpoint
-  // of every train job, and every checkpoint an active attempt reads.
-  ASSIGN_OR_RETURN(Stmt r,
-                   db->Prepare("UPDATE checkpoints SET state='deleting' WHERE "
-                               "state='committed' AND id NOT IN "
-                               "(SELECT (SELECT c2.id FROM checkpoints c2 "
-                               "WHERE c2.job_id = j.job_id AND "
-                               "c2.state='committed' ORDER BY c2.score IS "
-                               "NULL, c2.score DESC, c2.step DESC "
-                               "LIMIT 1) FROM (SELECT DISTINCT job_id FROM "
-                               "checkpoints) j UNION SELECT (SELECT "
-                               "c3.id FROM checkpoints c3 WHERE c3.job_id = "
-                               "j.job_id AND c3.state='committed' "
-                               "ORDER BY c3.step DESC LIMIT 1) FROM (SELECT "
-                               "DISTINCT job_id FROM checkpoints) "
-                               "j) AND digest NOT IN (SELECT i.value FROM "
-                               "attempts t, json_each(t.inputs) i "
-                               "WHERE t.outcome='ATTEMPT_ACTIVE')"));
-  RETURN_IF_ERROR(r.Run());
-  if (checkpoints) *checkpoints = static_cast<int>(db->Changes());
-  r = Stmt();
-  ASSIGN_OR_RETURN(
-      Stmt d, db->Prepare("DELETE FROM checkpoints WHERE state='deleting'"));
-  RETURN_IF_ERROR(d.Run());
-  d = Stmt();
-  ASSIGN_OR_RETURN(Stmt m, db->Prepare(absl::StrCat(
-                               "UPDATE artifacts SET state='deleting' WHERE "
-                               "state='live' AND created_at_ms < ?1 AND "
-                               "digest IN (SELECT a.digest FROM artifacts a "
-                               "WHERE NOT (",
-                               kReferencedSql, "))")));
-  RETURN_IF_ERROR(m.Bind(1, Now() - min_age_ms).Run());
-  m = Stmt();
   std::vector<std::string> out;
-  ASSIGN_OR_RETURN(
-      Stmt s,
-      db->Prepare("SELECT digest FROM artifacts WHERE state='deleting'"));
-  while (true) {
-    ASSIGN_OR_RETURN(bool row, s.Step());
-    if (!row) break;
-    out.push_back(s.Text(0));
-  }
-  s = Stmt();
-  if (!dry_run) RETURN_IF_ERROR(txn.Commit());  // dry run: rolled back
+  // A dry run computes the same answer and rolls back.
+  RETURN_IF_ERROR(WithWriteTxn(
+      [&](Db* db) -> absl::Status {
+        // Retention: keep the best (by score) and the latest committed
+        // checkpoint of every train job, and every checkpoint an active attempt
+        // reads.
+        ASSIGN_OR_RETURN(
+            Stmt r, db->Prepare("UPDATE checkpoints SET state='deleting' WHERE "
+                                "state='committed' AND id NOT IN "
+                                "(SELECT (SELECT c2.id FROM checkpoints c2 "
+                                "WHERE c2.job_id = j.job_id AND "
+                                "c2.state='committed' ORDER BY c2.score IS "
+                                "NULL, c2.score DESC, c2.step DESC "
+                                "LIMIT 1) FROM (SELECT DISTINCT job_id FROM "
+                                "checkpoints) j UNION SELECT (SELECT "
+                                "c3.id FROM checkpoints c3 WHERE c3.job_id = "
+                                "j.job_id AND c3.state='committed' "
+                                "ORDER BY c3.step DESC LIMIT 1) FROM (SELECT "
+                                "DISTINCT job_id FROM checkpoints) "
+                                "j) AND digest NOT IN (SELECT i.value FROM "
+                                "attempts t, json_each(t.inputs) i "
+                                "WHERE t.outcome='ATTEMPT_ACTIVE')"));
+        RETURN_IF_ERROR(r.Run());
+        if (checkpoints) *checkpoints = static_cast<int>(db->Changes());
+        r = Stmt();
+        ASSIGN_OR_RETURN(
+            Stmt d,
+            db->Prepare("DELETE FROM checkpoints WHERE state='deleting'"));
+        RETURN_IF_ERROR(d.Run());
+        d = Stmt();
+        ASSIGN_OR_RETURN(Stmt m,
+                         db->Prepare(absl::StrCat(
+                             "UPDATE artifacts SET state='deleting' WHERE "
+                             "state='live' AND created_at_ms < ?1 AND "
+                             "digest IN (SELECT a.digest FROM artifacts a "
+                             "WHERE NOT (",
+                             kReferencedSql, "))")));
+        RETURN_IF_ERROR(m.Bind(1, Now() - min_age_ms).Run());
+        m = Stmt();
+        ASSIGN_OR_RETURN(
+            Stmt s,
+            db->Prepare("SELECT digest FROM artifacts WHERE state='deleting'"));
+        while (true) {
+          ASSIGN_OR_RETURN(bool row, s.Step());
+          if (!row) break;
+          out.push_back(s.Text(0));
+        }
+        return absl::OkStatus();
+      },
+      /*commit=*/!dry_run));
   return out;
 }
 

@@ -189,6 +189,16 @@ class Store {
   ReadConn Reader();
   void ReleaseReader(std::unique_ptr<Db> db);
 
+  // Takes the writer lock and runs `body` in one BEGIN IMMEDIATE transaction
+  // on the writer: commits when it returns OK (unless `commit` is false: a
+  // dry run, rolled back), rolls back when it returns an error (or BEGIN or
+  // COMMIT fails, which is then the result).
+  absl::Status WithWriteTxn(const std::function<absl::Status(Db*)>& body,
+                            bool commit = true);
+  // The same with mu_ already held (Claim holds it across its transactions).
+  absl::Status WithWriteTxnLocked(const std::function<absl::Status(Db*)>& body,
+                                  bool commit = true);
+
   // Helpers running inside the writer's transaction (mu_ held).
   absl::Status CheckLeaseLocked(const v1::Lease& lease, std::string* state_out);
   absl::Status PropagateFailureLocked(const std::string& job_id,
