@@ -1,7 +1,6 @@
 #include "server/service/server.h"
 
 #include <fcntl.h>
-#include <sqlite3.h>
 #include <sys/file.h>
 #include <unistd.h>
 
@@ -959,53 +958,7 @@ void ConfigureServerThreads(const ServerConfig& config,
 
 absl::Status BackupIndex(const std::string& data_dir,
                          const std::string& out_path) {
-  const std::string src = data_dir + "/index.db";
-  if (access(src.c_str(), R_OK) != 0) {
-    return absl::NotFoundError(absl::StrCat("no index at ", src));
-  }
-  if (access(out_path.c_str(), F_OK) == 0) {
-    return absl::AlreadyExistsError(
-        absl::StrCat(out_path, " exists; choose a new file"));
-  }
-  sqlite3* from = nullptr;
-  sqlite3* to = nullptr;
-  const std::string tmp = out_path + ".partial";
-  auto fail = [&](const std::string& what, sqlite3* db) {
-    std::string msg = absl::StrCat(what, ": ", db ? sqlite3_errmsg(db) : "?");
-    if (from) sqlite3_close_v2(from);
-    if (to) sqlite3_close_v2(to);
-    unlink(tmp.c_str());
-    return absl::InternalError(msg);
-  };
-  if (sqlite3_open_v2(src.c_str(), &from, SQLITE_OPEN_READONLY, nullptr) !=
-      SQLITE_OK) {
-    return fail("opening " + src, from);
-  }
-  sqlite3_busy_timeout(from, 5000);
-  unlink(tmp.c_str());
-  if (sqlite3_open_v2(tmp.c_str(), &to,
-                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE,
-                      nullptr) != SQLITE_OK) {
-    return fail("creating " + tmp, to);
-  }
-  sqlite3_backup* b = sqlite3_backup_init(to, "main", from, "main");
-  if (!b) return fail("backup init", to);
-  int rc;
-  while ((rc = sqlite3_backup_step(b, 512)) == SQLITE_OK || rc == SQLITE_BUSY ||
-         rc == SQLITE_LOCKED) {
-    if (rc != SQLITE_OK) sqlite3_sleep(10);
-  }
-  sqlite3_backup_finish(b);
-  if (rc != SQLITE_DONE) return fail("backup step", to);
-  sqlite3_close_v2(from);
-  from = nullptr;
-  sqlite3_close_v2(to);
-  to = nullptr;
-  if (rename(tmp.c_str(), out_path.c_str()) != 0) {
-    return absl::InternalError(
-        absl::StrCat("renaming ", tmp, ": ", strerror(errno)));
-  }
-  return absl::OkStatus();
+  return store::BackupDatabaseFile(data_dir + "/index.db", out_path);
 }
 
 }  // namespace mtmarl::service

@@ -12,6 +12,9 @@
 // every worker write is checked against it (stale -> FAILED_PRECONDITION).
 // ReapExpired() turns expired leases into attempt outcome LOST and re-queues
 // (or fails) the job; the server calls it on its own timer.
+//
+// The implementation is split by responsibility over store*.cc (store.cc's
+// top comment lists them); store_internal.h holds what they share.
 #ifndef MTMARL_SERVER_STORE_STORE_H_
 #define MTMARL_SERVER_STORE_STORE_H_
 
@@ -251,6 +254,13 @@ class Store {
   uint64_t work_generation_ = 0;
   bool shutdown_ = false;
 };
+
+// Online backup of the SQLite database at `db_path` into the new file
+// `out_path` through a read-only connection of its own (safe while another
+// process serves and writes it): copies into out_path + ".partial", then
+// renames. NOT_FOUND without a database, ALREADY_EXISTS if out_path exists.
+absl::Status BackupDatabaseFile(const std::string& db_path,
+                                const std::string& out_path);
 
 // Job-state names as stored ("QUEUED", ...) and back.
 const char* JobStateName(v1::JobState state);
