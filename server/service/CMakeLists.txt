@@ -1,9 +1,12 @@
-# mtmarl_coord_service: the gRPC services, auth, metrics and server lifecycle.
+# mtmarl_coord_service: the gRPC services (one class each), their shared
+# context, auth, metrics and the server lifecycle.
 find_package(prometheus-cpp CONFIG REQUIRED)
 
 mtmarl_cc_library(NAME mtmarl_coord_service
-  SRCS server.cc auth.cc metrics.cc
-  HDRS server.h auth.h metrics.h
+  SRCS server.cc service_context.cc coordinator_service.cc worker_service.cc
+       artifact_service.cc auth.cc metrics.cc
+  HDRS server.h server_config.h service_context.h coordinator_service.h
+       worker_service.h artifact_service.h auth.h metrics.h
   DEPS mtmarl_store mtmarl_blobs mtmarl_sweep mtmarl_grpc_server prometheus-cpp::core
        prometheus-cpp::pull)
 

@@ -41,11 +41,11 @@ class Authorizer {
 
 // A server interceptor factory that puts gRPC's built-in reflection service
 // (grpc.reflection.*, registered by the reflection plugin and not reachable
-// by Services' per-RPC check) behind the same bearer token (worker role). A
-// call without a valid token ends with UNAUTHENTICATED and every message the
-// reflection service writes on it is replaced by an empty one, so nothing of
-// the schema leaves. Calls of other services pass untouched (no interceptor
-// is created for them). `auth` must outlive the server.
+// by ServiceContext::Handle's per-RPC check) behind the same bearer token
+// (worker role). A call without a valid token ends with UNAUTHENTICATED and
+// every message the reflection service writes on it is replaced by an empty
+// one, so nothing of the schema leaves. Calls of other services pass untouched
+// (no interceptor is created for them). `auth` must outlive the server.
 std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>
 MakeReflectionAuthInterceptorFactory(const Authorizer* auth);
 

@@ -2,8 +2,11 @@
 //
 // CoordServer: the running coordinator (mtcoord). Owns the gRPC server
 // (Coordinator, WorkerService, ArtifactService, grpc.health.v1, reflection),
-// the SQLite Store, the blob store, Prometheus metrics, and two timer threads:
-// the lease reaper and the artifact GC. Start order: lock the data dir, bind
+// the services' shared context (service_context.h: the SQLite Store, the blob
+// store), Prometheus metrics, and one timer thread: the lease reaper and the
+// artifact GC. The services are one class each (coordinator_service.h,
+// worker_service.h, artifact_service.h); this file builds and starts the
+// grpc::Server and wires them. Start order: lock the data dir, bind
 // with health NOT_SERVING (RPCs answer UNAVAILABLE), migrate/open the index,
 // then SERVING. Shutdown: NOT_SERVING, wake long-polls, drain in-flight RPCs.
 // A read-only data dir (docs/reliability.md "Disk full and read-only data
@@ -27,6 +30,7 @@
 #include <thread>
 
 #include "absl/status/statusor.h"
+#include "server/service/server_config.h"
 
 namespace grpc {
 class Server;
@@ -36,71 +40,14 @@ class ServerBuilder;
 namespace mtmarl::store {
 class Store;
 }
-namespace mtmarl::sweep {
-class TaskCatalog;
-}
 
 namespace mtmarl::service {
 
+class ArtifactService;
 class CoordMetrics;
-class Services;
-
-// Every setting of mtcoord; docs/coordinator.md "Configuration" lists them.
-struct ServerConfig {
-  // Data directory: index.db (SQLite), blobs/, uploads/, mtcoord.lock.
-  std::string data_dir;
-  // gRPC listen address; "127.0.0.1:0" picks a free port (see port()).
-  std::string listen = "127.0.0.1:7070";
-  // Prometheus /metrics listen address; empty = off.
-  std::string metrics_listen;
-  // Lease timing (docs/coordinator.md, 'Worker protocol').
-  int64_t heartbeat_interval_ms = 10000;
-  int64_t lease_ttl_ms = 60000;
-  // An idle Synchronize is held up to this long (+-20 % jitter) waiting for
-  // work.
-  int64_t long_poll_ms = 30000;
-  // Lease reaper period.
-  int64_t reaper_interval_ms = 5000;
-  // Retry backoff base * 2^(n-1), capped.
-  int64_t backoff_base_ms = 10000;
-  int64_t backoff_max_ms = 300000;
-  // Artifact GC period and minimum age of an unreferenced blob.
-  int64_t gc_interval_ms = 600000;
-  int64_t gc_min_age_ms = 3600000;
-  // Largest request accepted (gRPC answers RESOURCE_EXHAUSTED above it).
-  int max_message_bytes = 16 << 20;
-  // SQLite PRAGMA synchronous ("NORMAL" or "FULL").
-  std::string synchronous = "NORMAL";
-  int read_connections = 4;
-  // gRPC synchronous-server thread pool. Each RPC runs on a pool thread; a
-  // thread that finishes an RPC goes back to polling unless more than
-  // max_pollers already poll, in which case it exits (and a later burst
-  // creates a new one). gRPC's defaults (1 / 2) therefore create and destroy
-  // a thread per RPC under load (measured: pthread_create + page faults
-  // were the top cost at 200 workers); keeping up to max_pollers idle threads
-  // costs only their stacks. Long-polls hold a thread each, so the pool is
-  // not capped.
-  int min_pollers = 1;
-  int max_pollers = 256;
-  // Group-commit heartbeats (store::StoreConfig::group_commit).
-  bool group_commit = true;
-  // Bearer tokens (empty admin token = auth off; refused beyond loopback).
-  std::string admin_token;
-  std::string worker_token;
-  // TLS: server certificate chain and key (PEM files); optional client CA for
-  // mTLS; require_client_cert makes it mandatory.
-  std::string tls_cert_file;
-  std::string tls_key_file;
-  std::string tls_client_ca_file;
-  bool require_client_cert = false;
-  // Allow a non-loopback bind without TLS (tokens travel in clear text).
-  bool allow_plaintext = false;
-  // Clock in Unix ms (tests inject a fake one); default system clock.
-  std::function<int64_t()> clock;
-  // Task names for sweep validation; null = envs/registry
-  // (RegistryTaskCatalog).
-  const sweep::TaskCatalog* catalog = nullptr;
-};
+class CoordinatorService;
+class ServiceContext;
+class WorkerService;
 
 class CoordServer {
  public:
@@ -135,7 +82,11 @@ class CoordServer {
   // Why the data dir was read-only at start ("" = writable).
   std::string read_only_reason_;
   std::unique_ptr<CoordMetrics> metrics_;
-  std::unique_ptr<Services> services_;
+  // What the services share, then one object per gRPC service.
+  std::unique_ptr<ServiceContext> context_;
+  std::unique_ptr<CoordinatorService> coordinator_;
+  std::unique_ptr<WorkerService> worker_;
+  std::unique_ptr<ArtifactService> artifacts_;
   std::unique_ptr<grpc::Server> server_;
   std::thread timer_;
   std::mutex mu_;
