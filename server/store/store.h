@@ -208,7 +208,8 @@ class Store {
                                       const std::string& why);
   absl::Status UnblockDependentsLocked(const std::string& job_id);
   absl::StatusOr<std::vector<std::string>> ResolveTargetLocked(
-      Db* db, const std::string& sweep, const std::vector<std::string>& ids,
+      Db* db, const std::string& sweep,
+      const google::protobuf::RepeatedPtrField<std::string>& ids,
       bool exclusive_to_sweep);
   absl::StatusOr<std::string> ResolveSweepId(Db* db,
                                              const std::string& id_or_name);

@@ -17,7 +17,8 @@
 namespace mtmarl::store {
 
 absl::StatusOr<std::vector<std::string>> Store::ResolveTargetLocked(
-    Db* db, const std::string& sweep, const std::vector<std::string>& ids,
+    Db* db, const std::string& sweep,
+    const google::protobuf::RepeatedPtrField<std::string>& ids,
     bool exclusive_to_sweep) {
   std::vector<std::string> out;
   if (!sweep.empty() && !ids.empty()) {
@@ -75,10 +76,9 @@ absl::StatusOr<v1::ControlResponse> Store::Cancel(
     const v1::ControlRequest& request) {
   v1::ControlResponse out;
   RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
-    std::vector<std::string> ids(request.job_ids().begin(),
-                                 request.job_ids().end());
-    ASSIGN_OR_RETURN(auto targets,
-                     ResolveTargetLocked(db, request.sweep(), ids, true));
+    ASSIGN_OR_RETURN(
+        auto targets,
+        ResolveTargetLocked(db, request.sweep(), request.job_ids(), true));
     // Dependents first, so that they end CANCELLED rather than UPSTREAM_FAILED.
     std::reverse(targets.begin(), targets.end());
     const int64_t now = Now();
@@ -142,12 +142,11 @@ absl::StatusOr<v1::ControlResponse> Store::SetPaused(
     const v1::ControlRequest& request, bool paused) {
   v1::ControlResponse out;
   RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
-    std::vector<std::string> ids(request.job_ids().begin(),
-                                 request.job_ids().end());
     // Pausing a sweep leaves shared jobs alone; resuming resumes all of its
     // jobs.
-    ASSIGN_OR_RETURN(auto targets,
-                     ResolveTargetLocked(db, request.sweep(), ids, paused));
+    ASSIGN_OR_RETURN(
+        auto targets,
+        ResolveTargetLocked(db, request.sweep(), request.job_ids(), paused));
     if (!request.sweep().empty()) {
       ASSIGN_OR_RETURN(std::string sweep_id,
                        ResolveSweepId(db, request.sweep()));
@@ -181,10 +180,9 @@ absl::StatusOr<v1::ControlResponse> Store::Retry(
     const v1::RetryRequest& request) {
   v1::ControlResponse out;
   RETURN_IF_ERROR(WithWriteTxn([&](Db* db) -> absl::Status {
-    std::vector<std::string> ids(request.job_ids().begin(),
-                                 request.job_ids().end());
-    ASSIGN_OR_RETURN(auto targets,
-                     ResolveTargetLocked(db, request.sweep(), ids, false));
+    ASSIGN_OR_RETURN(
+        auto targets,
+        ResolveTargetLocked(db, request.sweep(), request.job_ids(), false));
     const int64_t now = Now();
     // Targets are in creation (= topological) order, so dependencies are
     // re-evaluated before their dependents.
