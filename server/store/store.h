@@ -12,6 +12,9 @@
 // every worker write is checked against it (stale -> FAILED_PRECONDITION).
 // ReapExpired() turns expired leases into attempt outcome LOST and re-queues
 // (or fails) the job; the server calls it on its own timer.
+//
+// The implementation is split by responsibility over store*.cc (store.cc's
+// top comment lists them); store_internal.h holds what they share.
 #ifndef MTMARL_SERVER_STORE_STORE_H_
 #define MTMARL_SERVER_STORE_STORE_H_
 
@@ -189,13 +192,24 @@ class Store {
   ReadConn Reader();
   void ReleaseReader(std::unique_ptr<Db> db);
 
+  // Takes the writer lock and runs `body` in one BEGIN IMMEDIATE transaction
+  // on the writer: commits when it returns OK (unless `commit` is false: a
+  // dry run, rolled back), rolls back when it returns an error (or BEGIN or
+  // COMMIT fails, which is then the result).
+  absl::Status WithWriteTxn(const std::function<absl::Status(Db*)>& body,
+                            bool commit = true);
+  // The same with mu_ already held (Claim holds it across its transactions).
+  absl::Status WithWriteTxnLocked(const std::function<absl::Status(Db*)>& body,
+                                  bool commit = true);
+
   // Helpers running inside the writer's transaction (mu_ held).
   absl::Status CheckLeaseLocked(const v1::Lease& lease, std::string* state_out);
   absl::Status PropagateFailureLocked(const std::string& job_id,
                                       const std::string& why);
   absl::Status UnblockDependentsLocked(const std::string& job_id);
   absl::StatusOr<std::vector<std::string>> ResolveTargetLocked(
-      Db* db, const std::string& sweep, const std::vector<std::string>& ids,
+      Db* db, const std::string& sweep,
+      const google::protobuf::RepeatedPtrField<std::string>& ids,
       bool exclusive_to_sweep);
   absl::StatusOr<std::string> ResolveSweepId(Db* db,
                                              const std::string& id_or_name);
@@ -241,6 +255,13 @@ class Store {
   uint64_t work_generation_ = 0;
   bool shutdown_ = false;
 };
+
+// Online backup of the SQLite database at `db_path` into the new file
+// `out_path` through a read-only connection of its own (safe while another
+// process serves and writes it): copies into out_path + ".partial", then
+// renames. NOT_FOUND without a database, ALREADY_EXISTS if out_path exists.
+absl::Status BackupDatabaseFile(const std::string& db_path,
+                                const std::string& out_path);
 
 // Job-state names as stored ("QUEUED", ...) and back.
 const char* JobStateName(v1::JobState state);
