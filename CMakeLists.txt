@@ -2,11 +2,15 @@
 #
 # Components (the main libraries; docs/architecture.md has the folders):
 #   mtmarl_common          common/         status macros, logging, seeded RNG, file I/O (Abseil)
+#   mtmarl_sha256          common/         SHA-256 content addressing (libcrypto)
 #   mtmarl_envs_core       envs/core/      Env/Task API, FamilyLayout, VecEnv, policies
 #   mtmarl_envs_{lbf,rware,connector,smax} envs/<family>/  the four environment families
 #   mtmarl_envs            envs/registry/  task registry over the four families
 #   mtmarl_coverage        envs/coverage/  proxy coverage over task descriptors
 #   mtmarl_proto           proto/          gRPC + Protobuf API (mtmarl.v1)
+#   mtmarl_grpc_status     proto/          grpc::Status <-> absl::Status
+#   mtmarl_rpc             rpc/            the C++ client of mtcoord (mtctl, mtworker,
+#                                          tests, benches)
 #   mtmarl_data            worker/data/    offline datasets: collection, Zarr store, sampler
 #   mtmarl_model, mtmarl_algos, mtmarl_trainer, mtmarl_eval, mtmarl_train
 #                          worker/         LibTorch training core (network, losses, trainer,
@@ -15,8 +19,7 @@
 #   mtmarl_sweep           server/sweep/   sweep-file parser and expander
 #   mtmarl_store, mtmarl_blobs, mtmarl_coord_service
 #                          server/         the coordinator mtcoord (SQLite index, blobs, gRPC)
-#   mtmarl_coord_client    server/client/  C++ client of mtcoord (tests and benches)
-#   mtmarl_ctl_core, mtmarl_ctl_rpc, mtmarl_report
+#   mtmarl_ctl_core, mtmarl_report
 #                          client/         mtctl and its reports
 # Only targets created with TORCH link LibTorch; they share one precompiled header.
 cmake_minimum_required(VERSION 3.25)
@@ -148,6 +151,7 @@ add_subdirectory(common)
 add_subdirectory(envs)
 if(NOT MTMARL_TRAINING_CORE_ONLY)
   add_subdirectory(proto)
+  add_subdirectory(rpc)
 endif()
 add_subdirectory(worker)
 if(NOT MTMARL_TRAINING_CORE_ONLY)

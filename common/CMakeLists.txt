@@ -10,6 +10,14 @@ endif()
 
 mtmarl_cc_test(NAME common_test SRCS common_test.cc DEPS mtmarl_common)
 
+# SHA-256 content addressing (libcrypto): sweep ids, blobs, artifact transfer.
+find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+mtmarl_cc_library(NAME mtmarl_sha256
+  SRCS sha256.cc
+  HDRS sha256.h
+  DEPS absl::status absl::statusor absl::strings OpenSSL::Crypto)
+mtmarl_cc_test(NAME sha256_test SRCS sha256_test.cc DEPS mtmarl_sha256 mtmarl_common)
+
 # Build provenance (provenance.h): build_info.cc is regenerated at every build
 # by gen_build_info.cmake, rewritten only when the commit or dirty flag changed.
 add_custom_target(mtmarl_build_info

@@ -35,3 +35,9 @@ target_link_libraries(mtmarl_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 # What every gRPC server binary links: health checking and reflection.
 add_library(mtmarl_grpc_server INTERFACE)
 target_link_libraries(mtmarl_grpc_server INTERFACE mtmarl_proto gRPC::grpc++_reflection)
+
+# The one grpc::Status <-> absl::Status mapping (server and rpc/ client).
+mtmarl_cc_library(NAME mtmarl_grpc_status
+  SRCS grpc_status.cc
+  HDRS grpc_status.h
+  DEPS absl::status gRPC::grpc++)

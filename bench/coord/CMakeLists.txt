@@ -29,5 +29,5 @@ target_compile_options(coord_bench_ping PRIVATE -w)
 target_link_libraries(coord_bench_ping PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 mtmarl_cc_binary(NAME coord_bench SRCS coord_bench.cc
-  DEPS mtmarl_coord_service mtmarl_coord_client coord_bench_ping CLI11::CLI11
+  DEPS mtmarl_coord_service mtmarl_rpc coord_bench_ping CLI11::CLI11
        SQLite::SQLite3 absl::synchronization)

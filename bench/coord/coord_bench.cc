@@ -38,7 +38,7 @@
 #include "common/logging.h"
 #include "grpcpp/grpcpp.h"
 #include "ping.grpc.pb.h"
-#include "server/client/coord_client.h"
+#include "rpc/client.h"
 #include "server/service/server.h"
 #include "server/sweep/sweep.h"
 #include "server/sweep/task_catalog.h"
@@ -218,13 +218,10 @@ LoadStats RunPingFloor(const mtmarl::service::ServerConfig& config, int workers,
   }
   std::vector<std::unique_ptr<mtmarl::bench::Ping::Stub>> stubs;
   for (int i = 0; i < channels; ++i) {
-    // Same channel arguments as CoordClient (one per channel).
-    grpc::ChannelArguments args;
-    args.SetMaxReceiveMessageSize(
-        mtmarl::coord::ClientConfig().max_receive_bytes);
-    stubs.push_back(mtmarl::bench::Ping::NewStub(
-        grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(port),
-                                  grpc::InsecureChannelCredentials(), args)));
+    // Same channel arguments as rpc::Client (one per channel).
+    stubs.push_back(mtmarl::bench::Ping::NewStub(grpc::CreateCustomChannel(
+        "127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials(),
+        mtmarl::rpc::ChannelArgumentsFor(mtmarl::rpc::Config()))));
   }
   auto ping = [&](int i) {
     grpc::ClientContext ctx;
@@ -302,10 +299,10 @@ int main(int argc, char** argv) {
     return 1;
   }
   auto make_client = [&](const std::string& addr) {
-    mtmarl::coord::ClientConfig cc;
+    mtmarl::rpc::Config cc;
     cc.address = addr;
-    cc.deadline_ms = 60000;
-    return std::move(*mtmarl::coord::CoordClient::Create(cc));
+    cc.deadline_s = 60;
+    return *mtmarl::rpc::Client::Create(cc);
   };
   std::string addr = (*server)->address();
   auto client = make_client(addr);
@@ -382,7 +379,7 @@ int main(int argc, char** argv) {
                    std::string(r.status().message()).c_str());
       return 1;
     }
-    std::vector<std::unique_ptr<mtmarl::coord::CoordClient>> pool;
+    std::vector<std::shared_ptr<mtmarl::rpc::Client>> pool;
     for (int i = 0; i < channels; ++i) pool.push_back(make_client(addr));
     // Each worker claims one lease first (collect jobs of bench-load and
     // bench-10k).
@@ -525,9 +522,8 @@ int main(int argc, char** argv) {
       mtmarl::v1::QueryResultsResponse resp;
       auto c0 = Clock::now();
       const double q0 = CpuSeconds();
-      auto st =
-          client->Call(&mtmarl::v1::Coordinator::Stub::QueryResults,
-                       client->coordinator(), q, &resp, "QueryResults", 60000);
+      auto st = client->Call(&mtmarl::v1::Coordinator::Stub::QueryResults, q,
+                             &resp, "QueryResults", 60);
       ms.push_back(
           std::chrono::duration<double, std::milli>(Clock::now() - c0).count());
       cpu.push_back(1e3 * (CpuSeconds() - q0));

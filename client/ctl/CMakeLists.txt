@@ -13,15 +13,10 @@ mtmarl_cc_test(NAME ctl_where_test SRCS where_test.cc DEPS mtmarl_ctl_core)
 mtmarl_cc_test(NAME ctl_results_test SRCS results_test.cc DEPS mtmarl_ctl_core)
 mtmarl_cc_test(NAME ctl_local_cluster_test SRCS local_cluster_test.cc DEPS mtmarl_ctl_core)
 
-# The RPC layer (channel, token, errors, artifact transfer) and the binary.
-if(TARGET mtmarl_proto)
-  find_package(OpenSSL REQUIRED COMPONENTS Crypto)
+# The binary; it talks to the coordinator through rpc/ (mtmarl_rpc).
+if(TARGET mtmarl_rpc)
   find_package(CLI11 REQUIRED)
-  mtmarl_cc_library(NAME mtmarl_ctl_rpc
-    SRCS rpc.cc
-    HDRS rpc.h
-    DEPS mtmarl_common mtmarl_proto absl::strings absl::status absl::statusor OpenSSL::Crypto)
   mtmarl_cc_binary(NAME mtctl SRCS main.cc
-    DEPS mtmarl_ctl_core mtmarl_ctl_rpc mtmarl_sweep mtmarl_report mtmarl_coverage mtmarl_envs
+    DEPS mtmarl_ctl_core mtmarl_rpc mtmarl_sweep mtmarl_report mtmarl_coverage mtmarl_envs
          CLI11::CLI11)
 endif()

@@ -23,7 +23,6 @@
 #include "client/ctl/local_cluster.h"
 #include "client/ctl/output.h"
 #include "client/ctl/results.h"
-#include "client/ctl/rpc.h"
 #include "client/report/report.h"
 #include "common/file_util.h"
 #include "common/provenance.h"
@@ -36,6 +35,10 @@
 #include "grpcpp/grpcpp.h"
 #include "mtmarl/v1/coordinator.grpc.pb.h"
 #include "nlohmann/json.hpp"
+#include "rpc/artifacts.h"
+#include "rpc/client.h"
+#include "rpc/resolve.h"
+#include "rpc/retry.h"
 #include "server/sweep/sweep.h"
 
 namespace mtmarl::ctl {
@@ -50,13 +53,13 @@ struct Globals {
   std::string token_file;
   std::string tls_ca;
   std::string format = "table";
-  double timeout_s = 15;
+  double timeout_s = rpc::kDefaultDeadlineS;
   int precision = 3;
 };
 
 int ExitCodeFor(const absl::Status& s) {
   if (s.ok()) return 0;
-  return IsConnectionError(s) ? 2 : 1;
+  return rpc::IsConnectionError(s) ? 2 : 1;
 }
 
 class Cli {
@@ -64,25 +67,23 @@ class Cli {
   explicit Cli(Globals* g) : g_(g) {}
 
   absl::Status Connect() {
-    if (conn_) return absl::OkStatus();
-    auto address = ResolveCoordinatorAddress(g_->coordinator, g_->data_dir);
+    if (client_) return absl::OkStatus();
+    auto address =
+        rpc::ResolveCoordinatorAddress(g_->coordinator, g_->data_dir);
     if (!address.ok()) {
-      absl::Status s =
-          absl::UnavailableError(std::string(address.status().message()));
-      s.SetPayload("mtmarl.ctl/connection", absl::Cord("1"));
-      return s;
+      return rpc::MakeConnectionError(
+          absl::UnavailableError(address.status().message()));
     }
-    auto token = ResolveToken(g_->token_file);
+    auto token = rpc::ResolveToken(g_->token_file);
     if (!token.ok()) return token.status();
-    ConnectionOptions o;
+    rpc::Config o;
     o.address = *address;
     o.token = *token;
     o.tls_ca_file = g_->tls_ca;
-    o.timeout_s = g_->timeout_s;
-    auto conn = Connection::Create(o);
-    if (!conn.ok()) return conn.status();
-    conn_ = *conn;
-    stub_ = v1::Coordinator::NewStub(conn_->channel());
+    o.deadline_s = g_->timeout_s;
+    auto client = rpc::Client::Create(o);
+    if (!client.ok()) return client.status();
+    client_ = *client;
     return absl::OkStatus();
   }
 
@@ -103,17 +104,15 @@ class Cli {
                     double timeout = 0) {
     absl::Status connected = Connect();
     if (!connected.ok()) return connected;
-    auto ctx = conn_->Context(timeout);
-    return conn_->Convert(((*stub_).*method)(ctx.get(), req, resp), what);
+    return client_->Call(method, req, resp, what, timeout);
   }
 
-  Connection& conn() { return *conn_; }
+  rpc::Client& client() { return *client_; }
   Globals& g() { return *g_; }
 
  private:
   Globals* g_;
-  std::shared_ptr<Connection> conn_;
-  std::unique_ptr<v1::Coordinator::Stub> stub_;
+  std::shared_ptr<rpc::Client> client_;
 };
 
 std::string StateName(v1::JobState s) { return v1::JobState_Name(s); }
@@ -255,8 +254,10 @@ absl::StatusOr<std::vector<v1::Job>> WaitForSweep(Cli& cli,
     auto jobs = AllJobs(cli, sweep);
     if (!jobs.ok()) {
       // A coordinator restart should not end the wait: retry for a while.
-      if (IsConnectionError(jobs.status()) && ++unreachable < 30) {
-        std::this_thread::sleep_for(std::chrono::seconds(2));
+      if (rpc::IsConnectionError(jobs.status()) &&
+          ++unreachable < rpc::kFollowRetries) {
+        std::this_thread::sleep_for(
+            std::chrono::duration<double>(rpc::kFollow.Delay(unreachable)));
         continue;
       }
       return jobs.status();
@@ -361,8 +362,8 @@ absl::Status CmdSubmit(Cli& cli, const std::string& file, bool dry_run,
   req.set_request_id(request_id);
   req.set_extend(extend);
   v1::SubmitResponse resp;
-  RETURN_IF_ERROR(
-      cli.Call(&v1::Coordinator::Stub::Submit, req, &resp, "submit", 60));
+  RETURN_IF_ERROR(cli.Call(&v1::Coordinator::Stub::Submit, req, &resp, "submit",
+                           rpc::kSubmitDeadlineS));
   if (cli.Json()) {
     std::cout << ProtoJson(resp) << "\n";
   } else {
@@ -1182,7 +1183,7 @@ absl::Status CmdArtifactGet(Cli& cli, const std::string& id,
           "': expected sha256:<64 hex> or a checkpoint id");
     }
   }
-  RETURN_IF_ERROR(DownloadArtifact(cli.conn(), digest, out));
+  RETURN_IF_ERROR(rpc::DownloadFile(cli.client(), digest, out));
   std::cerr << "wrote " << out << " (" << digest << ")\n";
   return absl::OkStatus();
 }
@@ -1200,17 +1201,17 @@ absl::Status CmdUp(Cli& cli, const std::string& data_dir, int cpu, int gpu,
   config.worker_args = worker_args;
   const double timeout = cli.g().timeout_s;
   auto probe = [timeout](const std::string& address) -> absl::Status {
-    ConnectionOptions o;
+    rpc::Config o;
     o.address = address;
-    o.timeout_s = 1;
-    auto conn = Connection::Create(o);
+    o.deadline_s = 1;
+    auto conn = rpc::Client::Create(o);
     if (!conn.ok()) return conn.status();
-    auto stub = v1::Coordinator::NewStub((*conn)->channel());
     auto ctx = (*conn)->Context(1);
     ctx->set_wait_for_ready(true);
     v1::GetServerInfoRequest req;
     v1::ServerInfo info;
-    const grpc::Status st = stub->GetServerInfo(ctx.get(), req, &info);
+    const grpc::Status st =
+        (*conn)->coordinator().GetServerInfo(ctx.get(), req, &info);
     // A coordinator that demands a token is up: later calls need the token.
     if (st.error_code() == grpc::StatusCode::UNAUTHENTICATED ||
         st.error_code() == grpc::StatusCode::PERMISSION_DENIED) {
@@ -1221,7 +1222,7 @@ absl::Status CmdUp(Cli& cli, const std::string& data_dir, int cpu, int gpu,
   (void)timeout;
   auto info = StartLocalCluster(config, probe);
   if (!info.ok()) return info.status();
-  RememberLastCluster(data_dir);
+  rpc::RememberLastCluster(data_dir);
   if (cli.Json()) {
     json j = {{"address", info->address},
               {"data_dir", info->data_dir},
@@ -1253,14 +1254,14 @@ absl::Status CmdDown(Cli& cli, const std::string& data_dir, double grace) {
   if (!info.ok()) {
     if (absl::IsNotFound(info.status())) {
       std::cerr << "no local cluster running in " << data_dir << "\n";
-      ForgetLastCluster(data_dir);
+      rpc::ForgetLastCluster(data_dir);
       return absl::OkStatus();
     }
     return info.status();
   }
   std::vector<int> by_hand;
   RETURN_IF_ERROR(StopLocalCluster(data_dir, grace, &by_hand));
-  ForgetLastCluster(data_dir);
+  rpc::ForgetLastCluster(data_dir);
   std::cerr << "stopped " << info->processes.size()
             << " process(es) of the local cluster in " << data_dir
             << " (logs and data kept)";
@@ -1276,7 +1277,7 @@ absl::Status CmdDown(Cli& cli, const std::string& data_dir, double grace) {
 std::string DefaultDataDir() {
   const char* env = std::getenv("MTCTL_DATA_DIR");
   if (env != nullptr && *env) return env;
-  const std::string last = LastClusterDir();
+  const std::string last = rpc::LastClusterDir();
   if (!last.empty()) return last;
   const char* home = std::getenv("HOME");
   return std::string(home != nullptr ? home : "/tmp") + "/.mtmarl/local";

@@ -2,4 +2,4 @@
 mtmarl_cc_library(NAME mtmarl_blobs
   SRCS blob_store.cc
   HDRS blob_store.h
-  DEPS mtmarl_common mtmarl_digest absl::status absl::statusor absl::strings)
+  DEPS mtmarl_common mtmarl_sha256 absl::status absl::statusor absl::strings)

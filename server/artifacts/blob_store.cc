@@ -10,14 +10,14 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/status_macros.h"
-#include "server/sweep/digest.h"
 
 namespace mtmarl::artifacts {
 namespace {
 
 absl::Status CheckDigest(const std::string& digest) {
-  if (!sweep::IsValidDigest(digest)) {
+  if (!IsValidDigest(digest)) {
     return absl::InvalidArgumentError(absl::StrCat(
         "invalid digest '", digest, "': expected sha256:<64 lower-case hex>"));
   }
@@ -114,7 +114,7 @@ absl::Status LocalBlobStore::Finish(const std::string& digest,
         total_size, "; send the missing bytes first"));
   }
   // Hash what is on disk (it may span several resumed streams).
-  sweep::Sha256Hasher hasher;
+  Sha256Hasher hasher;
   {
     FILE* f = fopen(path.c_str(), "rb");
     if (!f && total_size > 0) return Errno("opening " + path);

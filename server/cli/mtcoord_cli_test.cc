@@ -13,7 +13,7 @@
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "server/client/coord_client.h"
+#include "rpc/client.h"
 
 namespace {
 
@@ -68,9 +68,9 @@ TEST(MtcoordCliTest, ServesDrainsBacksUpAndSurvivesKill9) {
   std::string addr;
   pid_t pid = Start(data, &addr);
   ASSERT_GT(pid, 0) << "mtcoord did not start";
-  mtmarl::coord::ClientConfig cc;
+  mtmarl::rpc::Config cc;
   cc.address = addr;
-  ASSERT_OK_AND_ASSIGN(auto client, mtmarl::coord::CoordClient::Create(cc));
+  ASSERT_OK_AND_ASSIGN(auto client, mtmarl::rpc::Client::Create(cc));
   ASSERT_OK_AND_ASSIGN(auto info, client->GetServerInfo());
   EXPECT_EQ(info.api_version(), "mtmarl.v1");
   EXPECT_EQ(info.schema_version(), 3);
@@ -92,11 +92,11 @@ TEST(MtcoordCliTest, ServesDrainsBacksUpAndSurvivesKill9) {
   EXPECT_EQ(RunShell(Binary() + " check --data-dir " + data + " > /dev/null"),
             0);
   cc.address = addr;
-  ASSERT_OK_AND_ASSIGN(client, mtmarl::coord::CoordClient::Create(cc));
+  ASSERT_OK_AND_ASSIGN(client, mtmarl::rpc::Client::Create(cc));
   mtmarl::v1::ListWorkersResponse workers;
-  ASSERT_OK(client->Call(
-      &mtmarl::v1::Coordinator::Stub::ListWorkers, client->coordinator(),
-      mtmarl::v1::ListWorkersRequest(), &workers, "ListWorkers"));
+  ASSERT_OK(client->Call(&mtmarl::v1::Coordinator::Stub::ListWorkers,
+                         mtmarl::v1::ListWorkersRequest(), &workers,
+                         "ListWorkers"));
   ASSERT_EQ(workers.workers_size(), 1);
   EXPECT_EQ(workers.workers(0).worker_id(), "w1");
   // SIGTERM drains and exits 0.

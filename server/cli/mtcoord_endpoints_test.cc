@@ -30,7 +30,7 @@
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
-#include "server/client/coord_client.h"
+#include "rpc/client.h"
 
 namespace {
 
@@ -231,10 +231,10 @@ TEST_F(MtcoordEndpointsTest, MetricsAreServedOverHttpAndFollowTheCoordinator) {
 
   // A sweep of one collect, one train and one eval job, and a worker that
   // registers (takes the collect job and keeps it).
-  mtmarl::coord::ClientConfig cc;
+  mtmarl::rpc::Config cc;
   cc.address = coord_.grpc_address();
   cc.token = kToken;
-  ASSERT_OK_AND_ASSIGN(auto client, mtmarl::coord::CoordClient::Create(cc));
+  ASSERT_OK_AND_ASSIGN(auto client, mtmarl::rpc::Client::Create(cc));
   mtmarl::v1::SubmitRequest sub;
   sub.set_spec_yaml(
       "name: endpoints\nenv: lbf\nalgorithms: [bc]\nseeds: [0]\n"
@@ -288,9 +288,9 @@ TEST_F(MtcoordEndpointsTest, HealthAnswersAnotherProcessWithoutAToken) {
   st = HealthCheck(coord_.grpc_address(), "no.such.Service", &resp);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::NOT_FOUND) << st.error_message();
   // The Coordinator itself does require the token.
-  mtmarl::coord::ClientConfig cc;
+  mtmarl::rpc::Config cc;
   cc.address = coord_.grpc_address();
-  ASSERT_OK_AND_ASSIGN(auto no_token, mtmarl::coord::CoordClient::Create(cc));
+  ASSERT_OK_AND_ASSIGN(auto no_token, mtmarl::rpc::Client::Create(cc));
   EXPECT_EQ(no_token->GetServerInfo().status().code(),
             absl::StatusCode::kUnauthenticated);
   EXPECT_EQ(coord_.Stop(), 0);

@@ -38,7 +38,7 @@ grpc::Status Authorizer::Check(
     return grpc::Status(
         grpc::StatusCode::UNAUTHENTICATED,
         "this coordinator requires a bearer token: pass --token-file or set "
-        "MTMARL_COORD_TOKEN");
+        "MTCTL_TOKEN");
   }
   std::string value(it->second.data(), it->second.size());
   // RFC 7235 section 2.1: the scheme is case-insensitive ("bearer" too).

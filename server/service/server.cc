@@ -21,6 +21,7 @@
 #include "mtmarl/v1/artifacts.grpc.pb.h"
 #include "mtmarl/v1/coordinator.grpc.pb.h"
 #include "mtmarl/v1/worker.grpc.pb.h"
+#include "proto/grpc_status.h"
 #include "server/artifacts/blob_store.h"
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
@@ -35,12 +36,6 @@ namespace {
 constexpr const char* kVersion = "0.1.0";
 constexpr int64_t kMaxChunkBytes = (1 << 20) + 1024;
 constexpr size_t kMaxSpecBytes = 1 << 20;
-
-grpc::Status ToGrpc(const absl::Status& s) {
-  if (s.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(s.code()),
-                      std::string(s.message()));
-}
 
 int64_t SystemNowMs() {
   return std::chrono::duration_cast<std::chrono::milliseconds>(
@@ -140,7 +135,7 @@ class Services final : public v1::Coordinator::Service,
           s = absl::InternalError(
               absl::StrCat(method, ": unexpected exception: ", e.what()));
         }
-        result = ToGrpc(s);
+        result = ToGrpcStatus(s);
       }
     }
     if (result.error_code() == grpc::StatusCode::INTERNAL) {

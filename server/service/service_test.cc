@@ -9,16 +9,17 @@
 #include <thread>
 
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
-#include "server/client/coord_client.h"
+#include "rpc/artifacts.h"
+#include "rpc/client.h"
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/server.h"
-#include "server/sweep/digest.h"
 #include "server/sweep/task_catalog.h"
 
 namespace mtmarl::service {
@@ -77,12 +78,12 @@ class ServiceTest : public ::testing::Test {
     ASSERT_TRUE(s.ok()) << s.status();
     server_ = std::move(*s);
   }
-  std::unique_ptr<coord::CoordClient> Client(const std::string& token = "") {
-    coord::ClientConfig cc;
+  std::shared_ptr<rpc::Client> Client(const std::string& token = "") {
+    rpc::Config cc;
     cc.address = server_->address();
     cc.token = token;
-    cc.deadline_ms = 10000;
-    auto c = coord::CoordClient::Create(cc);
+    cc.deadline_s = 10;
+    auto c = rpc::Client::Create(cc);
     EXPECT_TRUE(c.ok()) << c.status();
     return std::move(*c);
   }
@@ -94,31 +95,30 @@ class ServiceTest : public ::testing::Test {
     r.set_max_wait_ms(wait_ms);
     return r;
   }
-  v1::Assignment MustLease(coord::CoordClient* c, const std::string& queue) {
+  v1::Assignment MustLease(rpc::Client* c, const std::string& queue) {
     auto r = c->Synchronize(Idle("w-" + queue, queue, 2000));
     EXPECT_TRUE(r.ok()) << r.status();
     EXPECT_TRUE(r->has_assignment()) << r->DebugString();
     return r->assignment();
   }
-  absl::StatusOr<v1::SynchronizeResponse> Beat(coord::CoordClient* c,
+  absl::StatusOr<v1::SynchronizeResponse> Beat(rpc::Client* c,
                                                const v1::Assignment& a) {
     v1::SynchronizeRequest r = Idle("w", "cpu");
     *r.mutable_lease() = a.lease();
     r.mutable_progress()->set_step(1);
     return c->Synchronize(r);
   }
-  void SubmitSweep(coord::CoordClient* c) {
+  void SubmitSweep(rpc::Client* c) {
     v1::SubmitRequest req;
     req.set_spec_yaml(kSweep);
     ASSERT_OK_AND_ASSIGN(auto resp, c->Submit(req));
     ASSERT_EQ(resp.new_jobs(), 3);
   }
-  std::string JobState(coord::CoordClient* c, const std::string& id) {
+  std::string JobState(rpc::Client* c, const std::string& id) {
     v1::GetJobRequest req;
     req.set_job_id(id);
     v1::JobDetail d;
-    EXPECT_OK(c->Call(&v1::Coordinator::Stub::GetJob, c->coordinator(), req, &d,
-                      "GetJob"));
+    EXPECT_OK(c->Call(&v1::Coordinator::Stub::GetJob, req, &d, "GetJob"));
     return v1::JobState_Name(d.job().state());
   }
   // Polls until `pred` holds or 5 s pass.
@@ -245,9 +245,9 @@ TEST_F(ServiceTest, AuthOnRequiresTheTokenAndSeparatesRoles) {
   c.admin_token = kAdminToken;
   c.worker_token = kWorkerToken;
   StartServer(c);
-  EXPECT_THAT(Client()->GetServerInfo(),
-              StatusIs(absl::StatusCode::kUnauthenticated,
-                       HasSubstr("MTMARL_COORD_TOKEN")));
+  EXPECT_THAT(
+      Client()->GetServerInfo(),
+      StatusIs(absl::StatusCode::kUnauthenticated, HasSubstr("MTCTL_TOKEN")));
   EXPECT_THAT(Client("wrong-token-0123456789")->GetServerInfo(),
               StatusIs(absl::StatusCode::kUnauthenticated));
   EXPECT_OK(Client(kAdminToken)->GetServerInfo());
@@ -308,21 +308,21 @@ TEST_F(ServiceTest, TlsAndMutualTls) {
   c.tls_client_ca_file = cert;  // self-signed: the cert is its own CA
   c.require_client_cert = true;
   StartServer(c);
-  coord::ClientConfig cc;
+  rpc::Config cc;
   cc.address = server_->address();
-  cc.ca_file = cert;
-  cc.deadline_ms = 5000;
-  ASSERT_OK_AND_ASSIGN(auto no_cert, coord::CoordClient::Create(cc));
+  cc.tls_ca_file = cert;
+  cc.deadline_s = 5;
+  ASSERT_OK_AND_ASSIGN(auto no_cert, rpc::Client::Create(cc));
   EXPECT_THAT(no_cert->GetServerInfo(),
               StatusIs(absl::StatusCode::kUnavailable));
   cc.client_cert_file = cert;
   cc.client_key_file = key;
-  ASSERT_OK_AND_ASSIGN(auto with_cert, coord::CoordClient::Create(cc));
+  ASSERT_OK_AND_ASSIGN(auto with_cert, rpc::Client::Create(cc));
   EXPECT_OK(with_cert->GetServerInfo());
   // A plaintext client cannot talk to a TLS server.
   EXPECT_THAT(Client()->GetServerInfo(),
               StatusIs(absl::StatusCode::kUnavailable,
-                       HasSubstr("is down or unreachable")));
+                       HasSubstr("the coordinator at " + server_->address())));
 }
 
 TEST_F(ServiceTest, SecondCoordinatorOnTheSameDataDirIsRefused) {
@@ -343,8 +343,8 @@ TEST_F(ServiceTest, DryRunCreatesNothingAndBadSweepListsProblems) {
   EXPECT_EQ(dry.num_cells(), 1);
   EXPECT_EQ(dry.jobs_size(), 3);
   v1::ListSweepsResponse sweeps;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListSweeps, c->coordinator(),
-                    v1::ListSweepsRequest(), &sweeps, "ListSweeps"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListSweeps, v1::ListSweepsRequest(),
+                    &sweeps, "ListSweeps"));
   EXPECT_EQ(sweeps.sweeps_size(), 0);
   v1::SubmitRequest bad;
   bad.set_file_name("bad.yaml");
@@ -357,21 +357,19 @@ TEST_F(ServiceTest, DryRunCreatesNothingAndBadSweepListsProblems) {
                ::testing::AllOf(
                    HasSubstr("bad.yaml:5:15: train_tasks: unknown task"),
                    HasSubstr("bad.yaml:6:1: unknown key 'modle'"))));
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListSweeps, c->coordinator(),
-                    v1::ListSweepsRequest(), &sweeps, "ListSweeps"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListSweeps, v1::ListSweepsRequest(),
+                    &sweeps, "ListSweeps"));
   EXPECT_EQ(sweeps.sweeps_size(), 0);
   // Unknown ids and oversized requests get their codes.
   v1::GetJobRequest gj;
   gj.set_job_id("t-unknown");
   v1::JobDetail d;
-  EXPECT_THAT(c->Call(&v1::Coordinator::Stub::GetJob, c->coordinator(), gj, &d,
-                      "GetJob"),
+  EXPECT_THAT(c->Call(&v1::Coordinator::Stub::GetJob, gj, &d, "GetJob"),
               StatusIs(absl::StatusCode::kNotFound, HasSubstr("t-unknown")));
   v1::GetSweepRequest gs;
   gs.set_sweep("nope");
   v1::Sweep sw;
-  EXPECT_THAT(c->Call(&v1::Coordinator::Stub::GetSweep, c->coordinator(), gs,
-                      &sw, "GetSweep"),
+  EXPECT_THAT(c->Call(&v1::Coordinator::Stub::GetSweep, gs, &sw, "GetSweep"),
               StatusIs(absl::StatusCode::kNotFound));
 }
 
@@ -401,7 +399,7 @@ TEST_F(ServiceTest, WorkerProtocolEndToEnd) {
   EXPECT_EQ(beat.continue_().state(), v1::RUNNING);
   ASSERT_OK_AND_ASSIGN(
       std::string digest,
-      c->UploadBytes("dataset bytes", "dataset", &col.lease()));
+      rpc::UploadBytes(*c, "dataset bytes", "dataset", &col.lease()));
   v1::ReportResultRequest rr;
   *rr.mutable_lease() = col.lease();
   rr.set_outcome(v1::ReportResultRequest::SUCCEEDED);
@@ -418,10 +416,11 @@ TEST_F(ServiceTest, WorkerProtocolEndToEnd) {
   ASSERT_EQ(tr.inputs_size(), 1);
   EXPECT_EQ(tr.inputs(0).name(), "dataset/lbf/8x8-2p-2f");
   ASSERT_OK_AND_ASSIGN(std::string data,
-                       c->DownloadBytes(tr.inputs(0).digest()));
+                       rpc::DownloadBytes(*c, tr.inputs(0).digest()));
   EXPECT_EQ(data, "dataset bytes");
-  ASSERT_OK_AND_ASSIGN(std::string ck,
-                       c->UploadBytes("weights", "checkpoint", &tr.lease()));
+  ASSERT_OK_AND_ASSIGN(
+      std::string ck,
+      rpc::UploadBytes(*c, "weights", "checkpoint", &tr.lease()));
   v1::CommitCheckpointRequest cr;
   *cr.mutable_lease() = tr.lease();
   cr.set_step(50);
@@ -429,20 +428,20 @@ TEST_F(ServiceTest, WorkerProtocolEndToEnd) {
   cr.set_score(0.7);
   cr.set_has_score(true);
   v1::CommitCheckpointResponse crr;
-  ASSERT_OK(c->Call(&v1::WorkerService::Stub::CommitCheckpoint, c->worker(), cr,
-                    &crr, "CommitCheckpoint"));
+  ASSERT_OK(c->Call(&v1::WorkerService::Stub::CommitCheckpoint, cr, &crr,
+                    "CommitCheckpoint"));
   EXPECT_TRUE(crr.is_best());
   v1::AppendLogsRequest lr;
   *lr.mutable_lease() = tr.lease();
   lr.add_lines("step 50 loss 0.3");
   v1::AppendLogsResponse lresp;
-  ASSERT_OK(c->Call(&v1::WorkerService::Stub::AppendLogs, c->worker(), lr,
-                    &lresp, "AppendLogs"));
+  ASSERT_OK(
+      c->Call(&v1::WorkerService::Stub::AppendLogs, lr, &lresp, "AppendLogs"));
   v1::GetJobLogsRequest glr;
   glr.set_job_id(tr.lease().job_id());
   v1::GetJobLogsResponse logs;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJobLogs, c->coordinator(), glr,
-                    &logs, "GetJobLogs"));
+  ASSERT_OK(
+      c->Call(&v1::Coordinator::Stub::GetJobLogs, glr, &logs, "GetJobLogs"));
   ASSERT_EQ(logs.lines_size(), 1);
   EXPECT_EQ(logs.lines(0).line(), "step 50 loss 0.3");
   rr.Clear();
@@ -468,19 +467,18 @@ TEST_F(ServiceTest, WorkerProtocolEndToEnd) {
   q.set_sweep("it");
   q.set_split("test");
   v1::QueryResultsResponse qr;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::QueryResults, c->coordinator(), q,
-                    &qr, "QueryResults"));
+  ASSERT_OK(
+      c->Call(&v1::Coordinator::Stub::QueryResults, q, &qr, "QueryResults"));
   ASSERT_EQ(qr.rows_size(), 1);
   EXPECT_DOUBLE_EQ(qr.rows(0).mean(), 0.42);
   EXPECT_EQ(qr.rows(0).key().at("algorithm"), "\"oryx\"");
   v1::GetSweepRequest gs;
   gs.set_sweep("it");
   v1::Sweep sw;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetSweep, c->coordinator(), gs, &sw,
-                    "GetSweep"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetSweep, gs, &sw, "GetSweep"));
   EXPECT_EQ(sw.status(), "succeeded");
   v1::ListWorkersResponse workers;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListWorkers, c->coordinator(),
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::ListWorkers,
                     v1::ListWorkersRequest(), &workers, "ListWorkers"));
   EXPECT_GE(workers.workers_size(), 2);
 }
@@ -555,8 +553,7 @@ TEST_F(ServiceTest, RestartedWorkerReleasesItsPreviousLeasesAtOnce) {
   v1::GetJobRequest req;
   req.set_job_id(job);
   v1::JobDetail d;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJob, c->coordinator(), req, &d,
-                    "GetJob"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJob, req, &d, "GetJob"));
   const v1::Attempt* first_attempt = nullptr;
   for (const auto& at : d.attempts())
     if (at.attempt() == 1) first_attempt = &at;
@@ -576,8 +573,7 @@ TEST_F(ServiceTest, CancellationReachesARunningJob) {
   v1::ControlRequest cancel;
   cancel.set_sweep("it");
   v1::ControlResponse cr;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::Cancel, c->coordinator(), cancel,
-                    &cr, "Cancel"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::Cancel, cancel, &cr, "Cancel"));
   EXPECT_EQ(cr.affected(), 3);
   ASSERT_OK_AND_ASSIGN(auto beat, Beat(c.get(), a));
   ASSERT_TRUE(beat.has_stop());
@@ -615,8 +611,7 @@ TEST_F(ServiceTest, RestartWithLeasesInFlightKeepsThem) {
   v1::GetJobRequest gj;
   gj.set_job_id(a.lease().job_id());
   v1::JobDetail d;
-  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJob, c->coordinator(), gj, &d,
-                    "GetJob"));
+  ASSERT_OK(c->Call(&v1::Coordinator::Stub::GetJob, gj, &d, "GetJob"));
   EXPECT_EQ(d.job().attempt(), 1);
   EXPECT_EQ(d.attempts_size(), 1);
 }
@@ -627,10 +622,10 @@ TEST_F(ServiceTest, InterruptedUploadResumesAndCorruptUploadIsDataLoss) {
   std::string blob(3 << 20, '\0');
   for (size_t i = 0; i < blob.size(); ++i)
     blob[i] = static_cast<char>((i * 7919) % 251);
-  const std::string digest = sweep::ArtifactDigest(blob);
+  const std::string digest = ArtifactDigest(blob);
   {
     // First stream: 1 MiB, then the client goes away without finish.
-    auto ctx = c->NewContext();
+    auto ctx = c->Context();
     v1::UploadResponse resp;
     auto w = c->artifacts().Upload(ctx.get(), &resp);
     v1::UploadChunk chunk;
@@ -646,12 +641,12 @@ TEST_F(ServiceTest, InterruptedUploadResumesAndCorruptUploadIsDataLoss) {
   v1::QueryUploadRequest q;
   q.set_digest(digest);
   v1::QueryUploadResponse qr;
-  ASSERT_OK(c->Call(&v1::ArtifactService::Stub::QueryUpload, c->artifacts(), q,
-                    &qr, "QueryUpload"));
+  ASSERT_OK(
+      c->Call(&v1::ArtifactService::Stub::QueryUpload, q, &qr, "QueryUpload"));
   EXPECT_EQ(qr.committed_size(), 1 << 20);
   // Writing at the wrong offset is refused with the resume point.
   {
-    auto ctx = c->NewContext();
+    auto ctx = c->Context();
     v1::UploadResponse resp;
     auto w = c->artifacts().Upload(ctx.get(), &resp);
     v1::UploadChunk chunk;
@@ -661,20 +656,21 @@ TEST_F(ServiceTest, InterruptedUploadResumesAndCorruptUploadIsDataLoss) {
     chunk.set_data("x");
     w->Write(chunk);
     w->WritesDone();
-    EXPECT_THAT(c->ToStatus(w->Finish(), "Upload"),
+    EXPECT_THAT(c->Convert(w->Finish(), "Upload"),
                 StatusIs(absl::StatusCode::kOutOfRange,
                          HasSubstr("resume from 1048576")));
   }
   // The client helper resumes from 1 MiB and completes.
-  ASSERT_OK_AND_ASSIGN(std::string got, c->UploadBytes(blob, "checkpoint"));
+  ASSERT_OK_AND_ASSIGN(std::string got,
+                       rpc::UploadBytes(*c, blob, "checkpoint"));
   EXPECT_EQ(got, digest);
   const std::string path = dir_ + "/download.bin";
-  ASSERT_OK(c->DownloadFile(digest, path));
+  ASSERT_OK(rpc::DownloadFile(*c, digest, path));
   ASSERT_OK_AND_ASSIGN(std::string back, ReadFile(path));
   EXPECT_TRUE(back == blob);
   // Corrupt: bytes that do not hash to the announced digest.
-  const std::string claimed = sweep::ArtifactDigest("the real content");
-  auto ctx = c->NewContext();
+  const std::string claimed = ArtifactDigest("the real content");
+  auto ctx = c->Context();
   v1::UploadResponse resp;
   auto w = c->artifacts().Upload(ctx.get(), &resp);
   v1::UploadChunk chunk;
@@ -685,10 +681,10 @@ TEST_F(ServiceTest, InterruptedUploadResumesAndCorruptUploadIsDataLoss) {
   w->Write(chunk);
   w->WritesDone();
   EXPECT_THAT(
-      c->ToStatus(w->Finish(), "Upload"),
+      c->Convert(w->Finish(), "Upload"),
       StatusIs(absl::StatusCode::kDataLoss, HasSubstr("upload corrupt")));
   ASSERT_OK(c->Call(
-      &v1::ArtifactService::Stub::QueryUpload, c->artifacts(),
+      &v1::ArtifactService::Stub::QueryUpload,
       [&] {
         v1::QueryUploadRequest r;
         r.set_digest(claimed);

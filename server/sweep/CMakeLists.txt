@@ -1,11 +1,8 @@
 # mtmarl_sweep: sweep-file parser/expander (used by mtcoord and mtctl).
 find_package(yaml-cpp REQUIRED)
-find_package(OpenSSL REQUIRED)
 
-mtmarl_cc_library(NAME mtmarl_digest
-  SRCS digest.cc
-  HDRS digest.h
-  DEPS absl::strings OpenSSL::Crypto)
+# digest.h forwards to common/sha256.h (see its header).
+mtmarl_cc_library(NAME mtmarl_digest HDRS digest.h DEPS mtmarl_sha256)
 
 if(TARGET mtmarl_envs)
   set(MTMARL_SWEEP_CATALOG registry_catalog.cc)

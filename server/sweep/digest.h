@@ -1,45 +1,22 @@
 // File: server/sweep/digest.h
 //
-// SHA-256 helpers (OpenSSL libcrypto) for content addressing: cell and job
-// ids, artifact digests ("sha256:<64 hex>"). Sha256Hasher is a streaming
-// hasher owned by one thread; the free functions are thread-safe.
+// Forwards to common/sha256.h, where the SHA-256 helpers now live (the RPC
+// client needs them and may not include server/). Kept so that the server
+// files reworked in parallel (sweep.cc, sweep_test.cc, service/server.cc,
+// store/store_test.cc) build unchanged; include common/sha256.h instead and
+// delete this header once they have moved.
 #ifndef MTMARL_SERVER_SWEEP_DIGEST_H_
 #define MTMARL_SERVER_SWEEP_DIGEST_H_
 
-#include <memory>
-#include <string>
-
-#include "absl/strings/string_view.h"
+#include "common/sha256.h"
 
 namespace mtmarl::sweep {
 
-// Lower-case hex SHA-256 of `data` (64 characters).
-std::string Sha256Hex(absl::string_view data);
-
-// The first `hex_chars` characters of Sha256Hex(data).
-std::string ShortHash(absl::string_view data, int hex_chars = 16);
-
-// "sha256:" + Sha256Hex(data).
-std::string ArtifactDigest(absl::string_view data);
-
-// True for "sha256:" followed by exactly 64 lower-case hex characters.
-bool IsValidDigest(absl::string_view digest);
-
-// Incremental SHA-256.
-class Sha256Hasher {
- public:
-  Sha256Hasher();
-  ~Sha256Hasher();
-  Sha256Hasher(const Sha256Hasher&) = delete;
-  Sha256Hasher& operator=(const Sha256Hasher&) = delete;
-  void Update(absl::string_view data);
-  // Hex digest; the hasher must not be updated afterwards.
-  std::string FinishHex();
-
- private:
-  struct Impl;
-  std::unique_ptr<Impl> impl_;
-};
+using ::mtmarl::ArtifactDigest;
+using ::mtmarl::IsValidDigest;
+using ::mtmarl::Sha256Hasher;
+using ::mtmarl::Sha256Hex;
+using ::mtmarl::ShortHash;
 
 }  // namespace mtmarl::sweep
 

@@ -8,7 +8,7 @@ if(TARGET mtctl AND TARGET mtcoord AND TARGET mtworker)
     DEPS mtmarl_e2e_util mtmarl_ctl_core LABELS integration TIMEOUT 300
     NEEDS mtctl mtcoord mtworker)
   mtmarl_cc_test(NAME e2e_report_db_test SRCS report_db_e2e_test.cc
-    DEPS mtmarl_e2e_util mtmarl_store mtmarl_sweep LABELS integration
+    DEPS mtmarl_e2e_util mtmarl_store mtmarl_sweep mtmarl_sha256 LABELS integration
     TIMEOUT 120 NEEDS mtctl mtcoord)
   get_property(runs_train GLOBAL PROPERTY MTMARL_WORKER_RUNS_TRAIN)
   if(runs_train)

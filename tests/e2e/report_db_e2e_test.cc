@@ -13,11 +13,11 @@
 
 #include "absl/strings/str_format.h"
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/store/store.h"
-#include "server/sweep/digest.h"
 #include "server/sweep/sweep.h"
 #include "tests/e2e/e2e_util.h"
 
@@ -105,7 +105,7 @@ class ReportDbE2eTest : public ::testing::Test {
       report.set_outcome(v1::ReportResultRequest::SUCCEEDED);
       if (a.kind() == v1::COLLECT || a.kind() == v1::TRAIN) {
         const std::string content = "synthetic " + a.lease().job_id();
-        const std::string digest = sweep::ArtifactDigest(content);
+        const std::string digest = ArtifactDigest(content);
         EXPECT_OK(store.RecordArtifact(
             digest, content.size(),
             a.kind() == v1::COLLECT ? "dataset" : "checkpoint",

@@ -39,11 +39,11 @@ if(MTMARL_BUILD_TESTS AND TARGET mtctl AND TARGET mtcoord AND TARGET mtworker
     mtmarl_rel_test(resume_test 300 0)
     mtmarl_rel_test(chaos_test 900 3600)
   endif()
-  if(TARGET mtmarl_coord_client)
-    mtmarl_rel_test(disk_test 300 0 mtmarl_coord_client)
-    mtmarl_rel_test(auth_tls_test 300 0 mtmarl_coord_client)
-    mtmarl_rel_test(load_test 300 1800 mtmarl_coord_client)
-    mtmarl_rel_test(corrupt_test 300 0 mtmarl_coord_client)
-    target_compile_definitions(corrupt_test PRIVATE MTMARL_WORKER_RUNS_TRAIN=${runs_train})
-  endif()
+  # disk_test and auth_tls_test speak raw gRPC; load_test and corrupt_test
+  # use the client library.
+  mtmarl_rel_test(disk_test 300 0 mtmarl_proto)
+  mtmarl_rel_test(auth_tls_test 300 0 mtmarl_proto)
+  mtmarl_rel_test(load_test 300 1800 mtmarl_rpc)
+  mtmarl_rel_test(corrupt_test 300 0 mtmarl_rpc)
+  target_compile_definitions(corrupt_test PRIVATE MTMARL_WORKER_RUNS_TRAIN=${runs_train})
 endif()

@@ -3,7 +3,7 @@
 // naming the artifact or chunk, and never handed on as good data.
 // - A dataset collected by a real mtworker, corrupted in the coordinator's
 //   blob store: `mtctl artifacts get` fails naming the digest and writes no
-//   file; the worker-side client (CoordClient::DownloadBytes) gets DATA_LOSS.
+//   file; the worker-side client (rpc::DownloadBytes) gets DATA_LOSS.
 // - A committed checkpoint (train job run by a simulated worker through the
 //   real protocol), corrupted the same way: the eval job's input download
 //   fails with DATA_LOSS naming the digest; once a good copy is uploaded
@@ -23,7 +23,8 @@
 #include "common/file_util.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "server/client/coord_client.h"
+#include "rpc/artifacts.h"
+#include "rpc/client.h"
 #include "tests/reliability/rel_fixture.h"
 #include "tests/reliability/rel_util.h"
 
@@ -66,9 +67,9 @@ class CorruptTest : public CoordinatorTest {
   // The coordinator and a client of it.
   void StartCoordinator() {
     ASSERT_NO_FATAL_FAILURE(CoordinatorTest::StartCoordinator());
-    coord::ClientConfig cc;
+    rpc::Config cc;
     cc.address = addr_;
-    auto c = coord::CoordClient::Create(cc);
+    auto c = rpc::Client::Create(cc);
     ASSERT_TRUE(c.ok());
     client_ = std::move(*c);
   }
@@ -82,13 +83,13 @@ class CorruptTest : public CoordinatorTest {
     EXPECT_THAT(r.err, HasSubstr(digest.substr(digest.find(':') + 1, 16)))
         << r.err;
     EXPECT_FALSE(Exists(out)) << "a corrupted artifact was written to " << out;
-    auto bytes = client_->DownloadBytes(digest);
+    auto bytes = rpc::DownloadBytes(*client_, digest);
     EXPECT_EQ(bytes.status().code(), absl::StatusCode::kDataLoss)
         << bytes.status();
   }
 
   Child worker_;
-  std::unique_ptr<coord::CoordClient> client_;
+  std::shared_ptr<rpc::Client> client_;
 };
 
 TEST_F(CorruptTest, CorruptedDatasetArtifactIsDetectedAndNamed) {
@@ -120,7 +121,7 @@ TEST_F(CorruptTest, CorruptedDatasetArtifactIsDetectedAndNamed) {
   ASSERT_TRUE(Exists(blob)) << blob;
   const std::string good = ReadFile(blob).value_or("");
   // Intact: the download works.
-  ASSERT_TRUE(client_->DownloadBytes(digest).ok());
+  ASSERT_TRUE(rpc::DownloadBytes(*client_, digest).ok());
   // A flipped byte in the middle.
   FlipByte(blob, good.size() / 2);
   ExpectGetFails(digest, digest);
@@ -130,7 +131,7 @@ TEST_F(CorruptTest, CorruptedDatasetArtifactIsDetectedAndNamed) {
   ExpectGetFails(digest, digest);
   // The good copy back: fine again.
   std::ofstream(blob, std::ios::binary | std::ios::trunc) << good;
-  auto again = client_->DownloadBytes(digest);
+  auto again = rpc::DownloadBytes(*client_, digest);
   ASSERT_TRUE(again.ok()) << again.status();
   EXPECT_EQ(*again, good);
 }
@@ -174,9 +175,10 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsTheEvalInputWithDataLoss) {
       ExpectGetFails(ckpt_digest, ckpt_digest);
       // A good copy uploaded again (same digest) repairs it.
       ::unlink(blob.c_str());
-      auto up = client_->UploadBytes(ckpt_bytes, "checkpoint", &a.lease());
+      auto up =
+          rpc::UploadBytes(*client_, ckpt_bytes, "checkpoint", &a.lease());
       ASSERT_TRUE(up.ok()) << up.status();
-      auto got = client_->DownloadBytes(ckpt_digest);
+      auto got = rpc::DownloadBytes(*client_, ckpt_digest);
       ASSERT_TRUE(got.ok()) << got.status();
       EXPECT_EQ(*got, ckpt_bytes);
       break;
@@ -185,14 +187,14 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsTheEvalInputWithDataLoss) {
     *rep.mutable_lease() = a.lease();
     rep.set_outcome(v1::ReportResultRequest::SUCCEEDED);
     if (a.kind() == v1::COLLECT) {
-      auto d = client_->UploadBytes("r6 dataset", "dataset", &a.lease());
+      auto d = rpc::UploadBytes(*client_, "r6 dataset", "dataset", &a.lease());
       ASSERT_TRUE(d.ok()) << d.status();
       auto* o = rep.add_outputs();
       o->set_name("dataset");
       o->set_digest(*d);
     } else {
       train_job = a.lease().job_id();
-      auto d = client_->UploadBytes(ckpt_bytes, "checkpoint", &a.lease());
+      auto d = rpc::UploadBytes(*client_, ckpt_bytes, "checkpoint", &a.lease());
       ASSERT_TRUE(d.ok()) << d.status();
       ckpt_digest = *d;
       v1::CommitCheckpointRequest c;
@@ -203,8 +205,8 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsTheEvalInputWithDataLoss) {
       c.set_has_score(true);
       v1::CommitCheckpointResponse cr;
       ASSERT_TRUE(client_
-                      ->Call(&v1::WorkerService::Stub::CommitCheckpoint,
-                             client_->worker(), c, &cr, "CommitCheckpoint")
+                      ->Call(&v1::WorkerService::Stub::CommitCheckpoint, c, &cr,
+                             "CommitCheckpoint")
                       .ok());
     }
     auto done = client_->ReportResult(rep);
@@ -248,14 +250,14 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsARealEvalJobNamingTheDigest) {
     *rep.mutable_lease() = a.lease();
     rep.set_outcome(v1::ReportResultRequest::SUCCEEDED);
     if (a.kind() == v1::COLLECT) {
-      auto d = client_->UploadBytes("r6 dataset", "dataset", &a.lease());
+      auto d = rpc::UploadBytes(*client_, "r6 dataset", "dataset", &a.lease());
       ASSERT_TRUE(d.ok()) << d.status();
       auto* o = rep.add_outputs();
       o->set_name("dataset");
       o->set_digest(*d);
     } else {
-      auto d = client_->UploadBytes(std::string(64 << 10, 'c'), "checkpoint",
-                                    &a.lease());
+      auto d = rpc::UploadBytes(*client_, std::string(64 << 10, 'c'),
+                                "checkpoint", &a.lease());
       ASSERT_TRUE(d.ok()) << d.status();
       ckpt_digest = *d;
       v1::CommitCheckpointRequest c;
@@ -266,8 +268,8 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsARealEvalJobNamingTheDigest) {
       c.set_has_score(true);
       v1::CommitCheckpointResponse cr;
       ASSERT_TRUE(client_
-                      ->Call(&v1::WorkerService::Stub::CommitCheckpoint,
-                             client_->worker(), c, &cr, "CommitCheckpoint")
+                      ->Call(&v1::WorkerService::Stub::CommitCheckpoint, c, &cr,
+                             "CommitCheckpoint")
                       .ok());
     }
     ASSERT_TRUE(client_->ReportResult(rep).ok());
@@ -302,11 +304,11 @@ TEST_F(CorruptTest, CorruptedCheckpointFailsARealEvalJobNamingTheDigest) {
 TEST_F(CorruptTest, UploadWithWrongBytesIsDataLossAndNotStored) {
   StartCoordinator();
   // The digest of "good bytes", the data of something else.
-  auto real = client_->UploadBytes("good bytes", "test");
+  auto real = rpc::UploadBytes(*client_, "good bytes", "test");
   ASSERT_TRUE(real.ok());
   const std::string claimed =
       "sha256:" + std::string("ab") + std::string(62, '1');
-  auto ctx = client_->NewContext();
+  auto ctx = client_->Context();
   v1::UploadResponse resp;
   auto writer = client_->artifacts().Upload(ctx.get(), &resp);
   v1::UploadChunk chunk;
@@ -321,7 +323,7 @@ TEST_F(CorruptTest, UploadWithWrongBytesIsDataLossAndNotStored) {
   const grpc::Status st = writer->Finish();
   EXPECT_EQ(st.error_code(), grpc::StatusCode::DATA_LOSS) << st.error_message();
   EXPECT_FALSE(Exists(BlobPath(root_ + "/coord", claimed)));
-  auto get = client_->DownloadBytes(claimed);
+  auto get = rpc::DownloadBytes(*client_, claimed);
   EXPECT_FALSE(get.ok());
 }
 

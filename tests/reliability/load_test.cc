@@ -17,7 +17,8 @@
 
 #include "common/file_util.h"
 #include "gtest/gtest.h"
-#include "server/client/coord_client.h"
+#include "rpc/artifacts.h"
+#include "rpc/client.h"
 #include "tests/reliability/rel_util.h"
 
 namespace mtmarl::rel {
@@ -60,12 +61,12 @@ TEST(LoadTest, ManyWorkersManyJobsEachSucceedsOnce) {
        "500", "--long-poll-ms", "500", "--backoff-base-ms", "100"});
   ASSERT_FALSE(addr.empty()) << Tail(root + "/coord.log");
 
-  std::vector<std::unique_ptr<coord::CoordClient>> pool;
+  std::vector<std::shared_ptr<rpc::Client>> pool;
   for (int i = 0; i < 8; ++i) {
-    coord::ClientConfig cc;
+    rpc::Config cc;
     cc.address = addr;
-    cc.deadline_ms = 60000;
-    auto c = coord::CoordClient::Create(cc);
+    cc.deadline_s = 60;
+    auto c = rpc::Client::Create(cc);
     ASSERT_TRUE(c.ok()) << c.status();
     pool.push_back(std::move(*c));
   }
@@ -93,7 +94,7 @@ TEST(LoadTest, ManyWorkersManyJobsEachSucceedsOnce) {
     }
   });
   auto worker_loop = [&](int i) {
-    coord::CoordClient& c = *pool[i % pool.size()];
+    rpc::Client& c = *pool[i % pool.size()];
     v1::WorkerInfo info;
     info.set_worker_id("sim-" + std::to_string(i));
     info.add_queues("gpu");
@@ -131,8 +132,8 @@ TEST(LoadTest, ManyWorkersManyJobsEachSucceedsOnce) {
       rep.set_outcome(v1::ReportResultRequest::SUCCEEDED);
       const std::string job = a.lease().job_id();
       if (a.kind() == v1::COLLECT || a.kind() == v1::TRAIN) {
-        auto d = c.UploadBytes(
-            "r7 output of " + job,
+        auto d = rpc::UploadBytes(
+            c, "r7 output of " + job,
             a.kind() == v1::COLLECT ? "dataset" : "checkpoint", &a.lease());
         ++n.rpcs;
         if (!d.ok()) {

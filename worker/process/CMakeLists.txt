@@ -1,13 +1,13 @@
 # worker/process: mtworker, the process that leases jobs from the coordinator
 # and runs them with the datasets library (collect) and, when built, the
-# LibTorch training core (train / eval). mtmarl_ctl_rpc (client/ctl) is
-# defined later in the configure; linking a later target is fine.
+# LibTorch training core (train / eval). It talks to the coordinator through
+# rpc/ (mtmarl_rpc) and includes nothing of client/ or server/.
 if(TARGET mtmarl_proto AND TARGET mtmarl_data)
   find_package(CLI11 REQUIRED)
   mtmarl_cc_library(NAME mtmarl_worker_process
     SRCS worker.cc cache.cc
     HDRS worker.h cache.h
-    DEPS mtmarl_common mtmarl_provenance mtmarl_ctl_rpc mtmarl_proto nlohmann_json::nlohmann_json
+    DEPS mtmarl_common mtmarl_provenance mtmarl_rpc mtmarl_proto nlohmann_json::nlohmann_json
          Threads::Threads)
   if(TARGET mtmarl_train AND TARGET mtmarl_eval)
     # Train + eval runners: mtworker links LibTorch.

@@ -9,6 +9,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "common/file_util.h"
+#include "rpc/artifacts.h"
 
 namespace mtmarl::worker {
 namespace {
@@ -82,7 +83,7 @@ absl::StatusOr<std::string> ArtifactCache::Fetch(const std::string& digest) {
   if (Exists(path)) return path;
   absl::Status s = MakeDirs(dir_ + "/blobs");
   if (!s.ok()) return s;
-  s = ctl::DownloadArtifact(*conn_, digest, path);
+  s = rpc::DownloadFile(*conn_, digest, path);
   if (!s.ok()) {
     if (absl::StrContains(s.message(), digest)) return s;
     return absl::Status(s.code(), "cannot fetch artifact " + digest + ": " +

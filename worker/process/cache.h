@@ -16,13 +16,13 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "client/ctl/rpc.h"
+#include "rpc/client.h"
 
 namespace mtmarl::worker {
 
 class ArtifactCache {
  public:
-  ArtifactCache(std::string dir, std::shared_ptr<ctl::Connection> conn)
+  ArtifactCache(std::string dir, std::shared_ptr<rpc::Client> conn)
       : dir_(std::move(dir)), conn_(std::move(conn)) {}
 
   // Local path of blob `digest`, downloading it on a miss. Errors name the
@@ -34,7 +34,7 @@ class ArtifactCache {
 
  private:
   std::string dir_;
-  std::shared_ptr<ctl::Connection> conn_;
+  std::shared_ptr<rpc::Client> conn_;
   std::mutex mu_;
 };
 

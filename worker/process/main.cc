@@ -14,14 +14,14 @@
 #include <thread>
 
 #include "CLI/CLI.hpp"
-#include "client/ctl/rpc.h"
-#include "worker/runtime/allocator.h"
 #include "common/logging.h"
 #include "common/provenance.h"
 #include "google/protobuf/stubs/common.h"
 #include "grpcpp/grpcpp.h"
+#include "rpc/resolve.h"
 #include "worker/process/runners.h"
 #include "worker/process/worker.h"
+#include "worker/runtime/allocator.h"
 
 // The training core's LibTorch, when this mtworker links it.
 #if __has_include("torch/version.h")
@@ -121,7 +121,7 @@ int main(int argc, char** argv) {
     if (comma == std::string::npos) break;
     start = comma + 1;
   }
-  auto token = mtmarl::ctl::ResolveToken(token_file);
+  auto token = mtmarl::rpc::ResolveToken(token_file);
   if (!token.ok()) {
     std::cerr << "mtworker: " << token.status().message() << "\n";
     return 1;

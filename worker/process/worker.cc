@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cmath>
 #include <condition_variable>
 #include <cstdlib>
 #include <fstream>
@@ -19,6 +18,7 @@
 #include "common/file_util.h"
 #include "common/logging.h"
 #include "common/provenance.h"
+#include "rpc/artifacts.h"
 
 namespace mtmarl::worker {
 namespace v1 = ::mtmarl::v1;
@@ -37,14 +37,6 @@ bool IsDir(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode);
 }
 
-bool Retryable(const grpc::Status& s) {
-  return s.error_code() == grpc::StatusCode::UNAVAILABLE ||
-         s.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED ||
-         s.error_code() == grpc::StatusCode::ABORTED ||
-         s.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED ||
-         s.error_code() == grpc::StatusCode::UNKNOWN;
-}
-
 }  // namespace
 
 JobOutcome JobOutcome::Failed(const absl::Status& status, bool retryable) {
@@ -59,8 +51,7 @@ JobOutcome JobOutcome::Failed(const absl::Status& status, bool retryable) {
 
 JobContext::JobContext(const v1::Assignment& assignment, json payload,
                        std::string work_dir, std::string device, int threads,
-                       ArtifactCache* cache,
-                       std::shared_ptr<ctl::Connection> conn)
+                       ArtifactCache* cache, std::shared_ptr<rpc::Client> conn)
     : assignment_(assignment),
       payload_(std::move(payload)),
       work_dir_(std::move(work_dir)),
@@ -146,14 +137,12 @@ absl::StatusOr<v1::ArtifactRef> JobContext::Upload(const std::string& path,
   // retry with backoff (about 7 minutes in all) while the lease is held.
   absl::StatusOr<std::string> digest;
   for (int attempt = 0;; ++attempt) {
-    digest = ctl::UploadArtifact(*conn_, file, kind, lease.job_id(),
-                                 lease.attempt(), lease.token());
-    const bool transient = absl::IsUnavailable(digest.status()) ||
-                           absl::IsDeadlineExceeded(digest.status()) ||
-                           absl::IsResourceExhausted(digest.status()) ||
-                           absl::IsAborted(digest.status());
-    if (digest.ok() || !transient || attempt >= 20 || ShouldStop()) break;
-    const int ms = std::min(500 << std::min(attempt, 6), 30000);
+    digest = rpc::UploadFile(*conn_, file, kind, &lease);
+    if (digest.ok() || !rpc::IsTransient(digest.status()) ||
+        attempt >= rpc::kTransferRetries || ShouldStop()) {
+      break;
+    }
+    const int ms = static_cast<int>(rpc::kTransfer.Delay(attempt) * 1000);
     Log(absl::StrCat("upload of ", name, " failed (", digest.status().message(),
                      "); retrying in ", ms / 1000.0, " s"));
     for (int waited = 0; waited < ms && !ShouldStop(); waited += 100)
@@ -174,7 +163,6 @@ absl::StatusOr<std::string> JobContext::CommitCheckpoint(
     bool has_score) {
   auto ref = Upload(path, "checkpoint", "checkpoint");
   if (!ref.ok()) return ref.status();
-  auto stub = v1::WorkerService::NewStub(conn_->channel());
   v1::CommitCheckpointRequest req;
   *req.mutable_lease() = assignment_.lease();
   req.set_step(step);
@@ -185,16 +173,16 @@ absl::StatusOr<std::string> JobContext::CommitCheckpoint(
   for (int attempt = 0;; ++attempt) {
     v1::CommitCheckpointResponse resp;
     auto ctx = conn_->Context();
-    grpc::Status s = stub->CommitCheckpoint(ctx.get(), req, &resp);
+    grpc::Status s = conn_->worker().CommitCheckpoint(ctx.get(), req, &resp);
     if (s.ok()) return resp.checkpoint_id();
     if (IsStaleLease(s)) {
       RequestStop(StopReason::kLeaseLost);
       return absl::FailedPreconditionError("lease lost: " + s.error_message());
     }
-    if (!Retryable(s) || attempt >= 20)
+    if (!rpc::IsTransient(s) || attempt >= rpc::kTransferRetries)
       return conn_->Convert(s, "CommitCheckpoint");
-    std::this_thread::sleep_for(std::chrono::milliseconds(
-        std::min(500 << std::min(attempt, 6), 30000)));
+    std::this_thread::sleep_for(
+        std::chrono::duration<double>(rpc::kTransfer.Delay(attempt)));
   }
 }
 
@@ -219,15 +207,14 @@ absl::StatusOr<std::unique_ptr<Worker>> Worker::Create(
   auto w = std::unique_ptr<Worker>(new Worker());
   w->config_ = config;
   w->runners_ = std::move(runners);
-  ctl::ConnectionOptions co;
-  co.address = config.coordinator;
-  co.token = config.token;
-  co.tls_ca_file = config.tls_ca_file;
-  co.timeout_s = 30;
-  auto conn = ctl::Connection::Create(co);
+  rpc::Config rc;
+  rc.address = config.coordinator;
+  rc.token = config.token;
+  rc.tls_ca_file = config.tls_ca_file;
+  rc.deadline_s = 30;
+  auto conn = rpc::Client::Create(rc);
   if (!conn.ok()) return conn.status();
   w->conn_ = *conn;
-  w->stub_ = v1::WorkerService::NewStub(w->conn_->channel());
   for (const char* sub : {"", "/work", "/journal"}) {
     absl::Status s = MakeDirs(config.cache_dir + sub);
     if (!s.ok()) return s;
@@ -270,11 +257,9 @@ v1::WorkerInfo Worker::Info(int slot) const {
 }
 
 double Worker::Backoff(int failures) const {
-  static thread_local std::mt19937 gen(std::random_device{}());
-  const double base = std::min(config_.max_backoff_s,
-                               0.1 * std::pow(2.0, std::min(failures, 10)));
-  std::uniform_real_distribution<double> jitter(0.8, 1.2);
-  return base * jitter(gen);
+  rpc::Backoff backoff = rpc::kReconnect;
+  backoff.max_s = config_.max_backoff_s;
+  return backoff.Delay(failures);
 }
 
 bool Worker::SleepInterruptible(double seconds) {
@@ -314,7 +299,7 @@ void Worker::SlotLoop(int slot) {
     req.set_max_wait_ms(config_.idle_wait_ms);
     v1::SynchronizeResponse resp;
     auto ctx = conn_->Context(config_.idle_wait_ms / 1000.0 + 15);
-    grpc::Status s = stub_->Synchronize(ctx.get(), req, &resp);
+    grpc::Status s = conn_->worker().Synchronize(ctx.get(), req, &resp);
     if (!s.ok()) {
       if (!warned || failures % 10 == 0) {
         MT_LOG(WARNING) << "coordinator " << config_.coordinator
@@ -451,7 +436,7 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
     req.set_draining(shutdown_.load());
     v1::SynchronizeResponse resp;
     auto cctx = conn_->Context(15);
-    grpc::Status s = stub_->Synchronize(cctx.get(), req, &resp);
+    grpc::Status s = conn_->worker().Synchronize(cctx.get(), req, &resp);
     if (IsStaleLease(s)) {
       MT_LOG(WARNING) << "lease on " << job << " lost (" << s.error_message()
                       << "): stopping the job, reporting nothing";
@@ -480,7 +465,7 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
         *mreq.add_metrics() = metrics[j];
       v1::ReportMetricsResponse mresp;
       auto mctx = conn_->Context(15);
-      grpc::Status ms = stub_->ReportMetrics(mctx.get(), mreq, &mresp);
+      grpc::Status ms = conn_->worker().ReportMetrics(mctx.get(), mreq, &mresp);
       if (IsStaleLease(ms)) ctx.RequestStop(StopReason::kLeaseLost);
     }
     auto logs = ctx.TakeLogs();
@@ -490,7 +475,7 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
       for (auto& l : logs) lreq.add_lines(std::move(l));
       v1::AppendLogsResponse lresp;
       auto lctx = conn_->Context(15);
-      (void)stub_->AppendLogs(lctx.get(), lreq, &lresp);
+      (void)conn_->worker().AppendLogs(lctx.get(), lreq, &lresp);
     }
   }
   const bool runner_finished = done.load();
@@ -523,7 +508,7 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
     for (auto& m : metrics) *mreq.add_metrics() = m;
     v1::ReportMetricsResponse mresp;
     auto mctx = conn_->Context(15);
-    (void)stub_->ReportMetrics(mctx.get(), mreq, &mresp);
+    (void)conn_->worker().ReportMetrics(mctx.get(), mreq, &mresp);
   }
   auto logs = ctx.TakeLogs();
   logs.push_back("attempt ended: " +
@@ -535,7 +520,7 @@ void Worker::Execute(int slot, const v1::Assignment& a) {
     for (auto& l : logs) lreq.add_lines(std::move(l));
     v1::AppendLogsResponse lresp;
     auto lctx = conn_->Context(15);
-    (void)stub_->AppendLogs(lctx.get(), lreq, &lresp);
+    (void)conn_->worker().AppendLogs(lctx.get(), lreq, &lresp);
   }
   v1::ReportResultRequest r;
   *r.mutable_lease() = lease;
@@ -572,7 +557,7 @@ void Worker::DeliverResult(const v1::ReportResultRequest& req) {
   for (int attempt = 0;; ++attempt) {
     v1::ReportResultResponse resp;
     auto ctx = conn_->Context(30);
-    grpc::Status s = stub_->ReportResult(ctx.get(), req, &resp);
+    grpc::Status s = conn_->worker().ReportResult(ctx.get(), req, &resp);
     if (s.ok()) {
       ::unlink(path.c_str());
       return;

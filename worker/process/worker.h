@@ -16,7 +16,9 @@
 // SIGTERM (RequestShutdown): no new leases; the running job is asked to
 // checkpoint and stop (PREEMPTED) within the preemption window.
 // The coordinator being away: every call is retried with exponential
-// backoff (0.5 s doubling to 30 s, ±20% jitter); running jobs continue.
+// backoff (rpc/retry.h: kReconnect for the lease loop, heartbeats and
+// results, kTransfer for uploads and checkpoint commits); running jobs
+// continue.
 //
 // One Worker runs `slots` independent lease loops (threads), each with its own
 // worker id "<name>" (slot 0) or "<name>.<i>". Thread-safe: RequestShutdown
@@ -35,9 +37,10 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "client/ctl/rpc.h"
 #include "mtmarl/v1/worker.grpc.pb.h"
 #include "nlohmann/json.hpp"
+#include "rpc/client.h"
+#include "rpc/retry.h"
 #include "worker/process/cache.h"
 
 namespace mtmarl::worker {
@@ -54,10 +57,11 @@ struct WorkerConfig {
   double preempt_window_s =
       90;                    // SIGTERM -> checkpoint -> PREEMPTED within this
   int idle_wait_ms = 20000;  // long-poll hold asked of the server
-  // Retry backoff cap: 0.1 s doubling to this, +-20 % jitter. Short, so a
-  // restarted coordinator is picked up about a second after it serves (a
-  // refused connection costs nothing); docs/local-cluster.md.
-  double max_backoff_s = 0.5;
+  // Retry backoff cap: 0.1 s doubling to this, +-20 % jitter
+  // (rpc::kReconnect). Short, so a restarted coordinator is picked up about
+  // a second after it serves (a refused connection costs nothing);
+  // docs/local-cluster.md.
+  double max_backoff_s = rpc::kReconnect.max_s;
   int threads = 1;  // threads a job may use (collect/eval)
 };
 
@@ -87,7 +91,7 @@ class JobContext {
  public:
   JobContext(const mtmarl::v1::Assignment& assignment, nlohmann::json payload,
              std::string work_dir, std::string device, int threads,
-             ArtifactCache* cache, std::shared_ptr<ctl::Connection> conn);
+             ArtifactCache* cache, std::shared_ptr<rpc::Client> conn);
 
   const mtmarl::v1::Assignment& assignment() const { return assignment_; }
   const nlohmann::json& payload() const { return payload_; }
@@ -137,7 +141,7 @@ class JobContext {
   std::string device_;
   int threads_;
   ArtifactCache* cache_;
-  std::shared_ptr<ctl::Connection> conn_;
+  std::shared_ptr<rpc::Client> conn_;
   std::atomic<int> stop_{0};
   mutable std::mutex mu_;
   mtmarl::v1::JobProgress progress_;
@@ -182,8 +186,7 @@ class Worker {
 
   WorkerConfig config_;
   std::map<mtmarl::v1::JobKind, JobRunner> runners_;
-  std::shared_ptr<ctl::Connection> conn_;
-  std::unique_ptr<mtmarl::v1::WorkerService::Stub> stub_;
+  std::shared_ptr<rpc::Client> conn_;
   std::unique_ptr<ArtifactCache> cache_;
   std::vector<mtmarl::v1::Device> devices_;
   std::string device_;

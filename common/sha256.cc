@@ -1,10 +1,12 @@
-#include "server/sweep/digest.h"
+#include "common/sha256.h"
 
 #include <openssl/evp.h>
 
 #include <cstdio>
+#include <fstream>
+#include <vector>
 
-namespace mtmarl::sweep {
+namespace mtmarl {
 namespace {
 
 std::string ToHex(const unsigned char* bytes, unsigned int n) {
@@ -63,4 +65,22 @@ bool IsValidDigest(absl::string_view digest) {
   return true;
 }
 
-}  // namespace mtmarl::sweep
+absl::StatusOr<std::string> FileArtifactDigest(const std::string& path,
+                                               int64_t* size) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError("cannot open " + path);
+  Sha256Hasher hasher;
+  std::vector<char> buf(1 << 20);
+  int64_t total = 0;
+  while (in) {
+    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    const std::streamsize n = in.gcount();
+    if (n <= 0) break;
+    hasher.Update(absl::string_view(buf.data(), static_cast<size_t>(n)));
+    total += n;
+  }
+  if (size != nullptr) *size = total;
+  return "sha256:" + hasher.FinishHex();
+}
+
+}  // namespace mtmarl
