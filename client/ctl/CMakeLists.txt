@@ -13,10 +13,16 @@ mtmarl_cc_test(NAME ctl_where_test SRCS where_test.cc DEPS mtmarl_ctl_core)
 mtmarl_cc_test(NAME ctl_results_test SRCS results_test.cc DEPS mtmarl_ctl_core)
 mtmarl_cc_test(NAME ctl_local_cluster_test SRCS local_cluster_test.cc DEPS mtmarl_ctl_core)
 
-# The binary; it talks to the coordinator through rpc/ (mtmarl_rpc).
+# mtmarl_ctl_commands: every mtctl command as a function (commands/commands.h);
+# the binary only wires CLI11 to them. They reach the coordinator through rpc/.
 if(TARGET mtmarl_rpc)
   find_package(CLI11 REQUIRED)
-  mtmarl_cc_binary(NAME mtctl SRCS main.cc
+  mtmarl_cc_library(NAME mtmarl_ctl_commands
+    SRCS commands/session.cc commands/sweeps.cc commands/jobs.cc commands/analysis.cc
+         commands/cluster.cc
+    HDRS commands/session.h commands/commands.h
     DEPS mtmarl_ctl_core mtmarl_rpc mtmarl_sweep mtmarl_report mtmarl_coverage mtmarl_envs
-         CLI11::CLI11)
+         mtmarl_provenance fmt::fmt)
+  mtmarl_cc_test(NAME ctl_commands_test SRCS commands/commands_test.cc DEPS mtmarl_ctl_commands)
+  mtmarl_cc_binary(NAME mtctl SRCS main.cc DEPS mtmarl_ctl_commands CLI11::CLI11)
 endif()
