@@ -2,6 +2,7 @@
 #
 # Components (the main libraries; docs/architecture.md has the folders):
 #   mtmarl_common          common/         status macros, logging, seeded RNG, file I/O (Abseil)
+#   mtmarl_sha256          common/         SHA-256 content addressing (libcrypto)
 #   mtmarl_envs_core       envs/core/      Env/Task API, FamilyLayout, VecEnv, policies
 #   mtmarl_envs_{lbf,rware,connector,smax} envs/<family>/  the four environment families
 #   mtmarl_envs            envs/registry/  task registry over the four families
@@ -9,6 +10,9 @@
 #   mtmarl_jobspec         jobspec/        the job vocabulary: collect/model/algorithm/train/
 #                                          eval configs, their JSON form and validation
 #   mtmarl_proto           proto/          gRPC + Protobuf API (mtmarl.v1)
+#   mtmarl_grpc_status     proto/          grpc::Status <-> absl::Status
+#   mtmarl_rpc             rpc/            the C++ client of mtcoord (mtctl, mtworker,
+#                                          tests, benches)
 #   mtmarl_worker_runtime  worker/runtime/ heap settings of the programs that train/evaluate
 #   mtmarl_data            worker/data/    offline datasets: collection, Zarr store, sampler
 #   mtmarl_model, mtmarl_algos, mtmarl_checkpoint, mtmarl_trainer, mtmarl_eval, mtmarl_train
@@ -18,8 +22,7 @@
 #   mtmarl_sweep           server/sweep/   sweep-file parser and expander
 #   mtmarl_store, mtmarl_blobs, mtmarl_coord_service
 #                          server/         the coordinator mtcoord (SQLite index, blobs, gRPC)
-#   mtmarl_coord_client    server/client/  C++ client of mtcoord (tests and benches)
-#   mtmarl_ctl_core, mtmarl_ctl_rpc, mtmarl_report
+#   mtmarl_ctl_core, mtmarl_ctl_commands, mtmarl_report
 #                          client/         mtctl and its reports
 # Only targets created with TORCH link LibTorch; they share one precompiled header.
 cmake_minimum_required(VERSION 3.25)
@@ -153,6 +156,7 @@ add_subdirectory(envs)
 add_subdirectory(jobspec)
 if(NOT MTMARL_TRAINING_CORE_ONLY)
   add_subdirectory(proto)
+  add_subdirectory(rpc)
 endif()
 add_subdirectory(worker)
 if(NOT MTMARL_TRAINING_CORE_ONLY)

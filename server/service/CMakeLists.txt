@@ -7,10 +7,9 @@ mtmarl_cc_library(NAME mtmarl_coord_service
        artifact_service.cc auth.cc metrics.cc
   HDRS server.h server_config.h service_context.h coordinator_service.h
        worker_service.h artifact_service.h auth.h metrics.h
-  DEPS mtmarl_store mtmarl_blobs mtmarl_sweep mtmarl_grpc_server prometheus-cpp::core
+  DEPS mtmarl_store mtmarl_blobs mtmarl_sweep mtmarl_grpc_server mtmarl_grpc_status
+       prometheus-cpp::core
        prometheus-cpp::pull)
 
-if(TARGET mtmarl_coord_client)  # server/client is added before this folder
-  mtmarl_cc_test(NAME coord_service_test SRCS service_test.cc
-    DEPS mtmarl_coord_service mtmarl_coord_client LABELS integration)
-endif()
+mtmarl_cc_test(NAME coord_service_test SRCS service_test.cc
+  DEPS mtmarl_coord_service mtmarl_rpc LABELS integration)

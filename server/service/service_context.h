@@ -24,6 +24,7 @@
 #include "absl/strings/str_cat.h"
 #include "grpcpp/server_context.h"
 #include "grpcpp/support/status.h"
+#include "proto/grpc_status.h"
 #include "server/service/auth.h"
 #include "server/service/server_config.h"
 
@@ -41,7 +42,6 @@ class CoordMetrics;
 // The coordinator's version (GetServerInfo, the start-up log line).
 inline constexpr const char* kVersion = "0.1.0";
 
-grpc::Status ToGrpc(const absl::Status& s);
 int64_t SystemNowMs();
 // The refusal text for a read-only data dir `dir` (`why`: e.g. strerror).
 std::string ReadOnlyMessage(const std::string& dir, const std::string& why);
@@ -89,7 +89,7 @@ class ServiceContext {
         s = absl::InternalError(
             absl::StrCat(method, ": unexpected exception: ", e.what()));
       }
-      result = ToGrpc(s);
+      result = ToGrpcStatus(s);
     }
     return Finish(method, ctx, t0, std::move(result));
   }
