@@ -22,7 +22,7 @@
 #   mtmarl_sweep           server/sweep/   sweep-file parser and expander
 #   mtmarl_store, mtmarl_blobs, mtmarl_coord_service
 #                          server/         the coordinator mtcoord (SQLite index, blobs, gRPC)
-#   mtmarl_ctl_core, mtmarl_ctl_commands, mtmarl_report
+#   mtmarl_results, mtmarl_ctl_core, mtmarl_ctl_commands, mtmarl_report
 #                          client/         mtctl and its reports
 # Only targets created with TORCH link LibTorch; they share one precompiled header.
 cmake_minimum_required(VERSION 3.25)

@@ -3,6 +3,6 @@
 mtmarl_cc_library(NAME mtmarl_report
   SRCS report.cc
   HDRS report.h
-  DEPS mtmarl_common mtmarl_coverage mtmarl_ctl_core absl::status absl::statusor absl::strings
+  DEPS mtmarl_common mtmarl_coverage mtmarl_results absl::status absl::statusor absl::strings
        nlohmann_json::nlohmann_json)
 mtmarl_cc_test(NAME report_test SRCS report_test.cc DEPS mtmarl_report)

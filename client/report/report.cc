@@ -10,8 +10,9 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
-#include "client/ctl/stats.h"
+#include "client/results/stats.h"
 #include "common/file_util.h"
 #include "common/status_macros.h"
 #include "nlohmann/json.hpp"
@@ -288,6 +289,36 @@ std::vector<StMtRatio> StMtRatios(const std::vector<ctl::EvalRow>& rows) {
     out.push_back(r);
   }
   return out;
+}
+
+std::string StMtReading(const StMtRatio& r) {
+  const bool has_ci = !std::isnan(r.ci95_low) && !std::isnan(r.ci95_high);
+  std::string seeds = r.n_min == r.n_max ? absl::StrCat(r.n_min)
+                                         : absl::StrCat(r.n_min, "-", r.n_max);
+  std::string line = absl::StrCat(
+      r.env, ": multi-task / single-task on held-out test tasks = ",
+      absl::StrFormat("%.2f", r.headline), " at k = ", r.largest_k, " (",
+      has_ci ? absl::StrFormat("95%% CI %.2f-%.2f", r.ci95_low, r.ci95_high)
+             : std::string("no CI: fewer than 2 seeds"),
+      absl::StrFormat("; best k >= 2: %.2f), ", r.best_k), r.algos,
+      r.algos == 1 ? " algorithm, " : " algorithms, ", seeds,
+      r.n_max == 1 ? " seed, " : " seeds, ", r.episodes,
+      " episodes per task: ");
+  const char* side = r.headline > 1   ? "above 1"
+                     : r.headline < 1 ? "below 1"
+                                      : "equal to 1";
+  if (!has_ci) {
+    absl::StrAppend(&line, side, ", significance unknown");
+  } else if (r.ci95_low > 1 || r.ci95_high < 1) {
+    absl::StrAppend(&line, side,
+                    ", significant at this scale (the CI "
+                    "excludes 1)");
+  } else {
+    absl::StrAppend(&line, side,
+                    ", not significant at this scale (the CI "
+                    "contains 1)");
+  }
+  return line;
 }
 
 AggregateTable MakeAggregateTable(const std::vector<ctl::EvalRow>& rows) {

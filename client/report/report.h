@@ -1,7 +1,7 @@
 // File: client/report/report.h
 //
 // `mtctl report SWEEP --out DIR`: the paper's figures and tables from eval
-// result rows (client/ctl/results.h EvalRow), written as files:
+// result rows (client/results/results.h EvalRow), written as files:
 //   task_diversity_<env>.{png,svg}  normalised return vs number of training
 //                                   tasks, train and test panels, one line per
 //                                   algorithm, mean ± std bands over seeds (the
@@ -32,7 +32,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "client/ctl/results.h"
+#include "client/results/results.h"
 #include "envs/coverage/coverage.h"
 
 namespace mtmarl::report {
@@ -92,6 +92,15 @@ struct StMtRatio {
 };
 // One entry per env that has such series, in env order.
 std::vector<StMtRatio> StMtRatios(const std::vector<ctl::EvalRow>& rows);
+
+// One line saying what `ratio` measured, for the terminal: e.g.
+//   "lbf: multi-task / single-task on held-out test tasks = 0.85 at k = 5
+//    (95% CI 0.70-1.00; best k >= 2: 0.95), 2 algorithms, 3 seeds, 320
+//    episodes per task: below 1, not significant at this scale (the CI
+//    contains 1)"
+// "significant" means the 95% CI excludes 1; without a CI (fewer than 2
+// seeds) it says so.
+std::string StMtReading(const StMtRatio& ratio);
 
 struct ReportFiles {
   std::vector<std::string> files;  // paths written, relative to out_dir

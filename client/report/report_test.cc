@@ -5,7 +5,7 @@
 #include <fstream>
 #include <regex>
 
-#include "client/ctl/stats.h"
+#include "client/results/stats.h"
 #include "common/file_util.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
@@ -186,6 +186,29 @@ TEST(ReportTest, RatioCiUndefinedForOneSeed) {
   EXPECT_NEAR(ratios[0].headline, 0.6, 1e-9);
   EXPECT_TRUE(std::isnan(ratios[0].ci95_low));
   EXPECT_TRUE(std::isnan(ratios[0].ci95_high));
+}
+
+TEST(ReportTest, ReadingSaysSideAndSignificance) {
+  StMtRatio r;
+  r.env = "lbf";
+  r.algos = 2;
+  r.largest_k = 5;
+  r.headline = 0.85;
+  r.ci95_low = 0.7, r.ci95_high = 1.0;
+  r.best_k = 0.95;
+  r.n_min = r.n_max = 3;
+  r.episodes = 320;
+  EXPECT_EQ(StMtReading(r),
+            "lbf: multi-task / single-task on held-out test tasks = 0.85 at "
+            "k = 5 (95% CI 0.70-1.00; best k >= 2: 0.95), 2 algorithms, 3 "
+            "seeds, 320 episodes per task: below 1, not significant at this "
+            "scale (the CI contains 1)");
+  r.headline = 1.3, r.ci95_low = 1.1, r.ci95_high = 1.5;
+  EXPECT_THAT(StMtReading(r),
+              HasSubstr("above 1, significant at this scale (the CI "
+                        "excludes 1)"));
+  r.ci95_low = r.ci95_high = std::nan("");
+  EXPECT_THAT(StMtReading(r), HasSubstr("no CI: fewer than 2 seeds"));
 }
 
 TEST(ReportTest, EveryCaptionStatesSeedsAndEpisodes) {

@@ -48,6 +48,11 @@ if have mtctl && have mtcoord; then
   "$BIN/mtctl" results --env lbf --pivot rows=train_tasks,cols=algorithm || rc=$?
   step "Per group (n, mean, std, stderr, 95% CI)"
   "$BIN/mtctl" results --env lbf || rc=$?
+  # The report's one-line reading: MT / ST at the largest k with its CI.
+  step "What it measured (figures and tables: $DATA/report/index.html)"
+  sweep_name=$(sed -n 's/^name: *//p' "$SWEEP" | head -1)
+  "$BIN/mtctl" report "$sweep_name" --out "$DATA/report" 2>&1 >/dev/null |
+    sed -n 's/^report: \([a-z]*: multi-task\)/\1/p' || true
   if [ "$rc" -ne 0 ]; then
     echo "Some jobs failed: mtctl jobs --state failed,upstream_failed; mtctl logs JOB" >&2
     echo "Logs of every process: $DATA/logs/" >&2

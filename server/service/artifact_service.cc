@@ -7,10 +7,10 @@
 
 #include <algorithm>
 
+#include "common/sha256.h"
 #include "common/status_macros.h"
 #include "server/artifacts/blob_store.h"
 #include "server/store/store.h"
-#include "server/sweep/digest.h"
 
 namespace mtmarl::service {
 
@@ -31,7 +31,7 @@ grpc::Status ArtifactService::Upload(
     if (!reader->Read(&chunk))
       return absl::InvalidArgumentError("empty upload stream");
     const std::string digest = chunk.digest();
-    if (!sweep::IsValidDigest(digest)) {
+    if (!IsValidDigest(digest)) {
       return absl::InvalidArgumentError(
           absl::StrCat("invalid digest '", digest,
                        "': expected sha256:<64 lower-case hex>"));

@@ -12,10 +12,10 @@
 
 #include "absl/strings/str_cat.h"
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "server/sweep/digest.h"
 
 namespace mtmarl::store {
 namespace {
@@ -92,7 +92,7 @@ class StoreTest : public ::testing::Test {
     return a->has_value() ? **a : v1::Assignment();
   }
   std::string Upload(const std::string& content, const std::string& kind) {
-    std::string digest = sweep::ArtifactDigest(content);
+    std::string digest = ArtifactDigest(content);
     EXPECT_OK(store_->RecordArtifact(digest, content.size(), kind, ""));
     return digest;
   }
@@ -202,7 +202,7 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
   v1::ReportResultRequest bad;
   *bad.mutable_lease() = c.lease();
   bad.set_outcome(v1::ReportResultRequest::SUCCEEDED);
-  bad.add_outputs()->set_digest(sweep::ArtifactDigest("never uploaded"));
+  bad.add_outputs()->set_digest(ArtifactDigest("never uploaded"));
   EXPECT_THAT(store_->ReportResult(bad),
               StatusIs(absl::StatusCode::kFailedPrecondition));
   ASSERT_OK(Succeed(c, "data-1"));
@@ -224,7 +224,7 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
   v1::CommitCheckpointRequest ck;
   *ck.mutable_lease() = t.lease();
   ck.set_step(100);
-  ck.mutable_artifact()->set_digest(sweep::ArtifactDigest("ck100"));
+  ck.mutable_artifact()->set_digest(ArtifactDigest("ck100"));
   EXPECT_THAT(store_->CommitCheckpoint(ck),
               StatusIs(absl::StatusCode::kFailedPrecondition));
   Upload("ck100", "checkpoint");
@@ -259,7 +259,7 @@ TEST_F(StoreTest, HappyPathThroughEveryStage) {
   EXPECT_EQ(e.kind(), v1::EVAL);
   ASSERT_EQ(e.inputs_size(), 1);
   EXPECT_EQ(e.inputs(0).digest(),
-            sweep::ArtifactDigest("ck100"));  // best, not latest
+            ArtifactDigest("ck100"));  // best, not latest
   v1::ReportResultRequest er;
   *er.mutable_lease() = e.lease();
   er.set_outcome(v1::ReportResultRequest::SUCCEEDED);
@@ -519,7 +519,7 @@ TEST_F(StoreTest, RetryResumesFromLatestCommittedCheckpointUnlessFromScratch) {
   now_ += 500;
   v1::Assignment t2 = MustClaim("gpu");
   EXPECT_EQ(t2.lease().attempt(), 2);
-  EXPECT_EQ(t2.resume_checkpoint().digest(), sweep::ArtifactDigest("ck300"));
+  EXPECT_EQ(t2.resume_checkpoint().digest(), ArtifactDigest("ck300"));
   EXPECT_EQ(t2.resume_step(), 300);
   ASSERT_OK(Fail(t2, false));
   v1::RetryRequest retry;
@@ -556,8 +556,7 @@ TEST_F(StoreTest, ResumeAssignmentCarriesTheNewestBestAtOrBeforeTheLatest) {
   now_ += 500;
   v1::Assignment t2 = MustClaim("gpu");
   EXPECT_EQ(t2.resume_step(), 300);
-  EXPECT_EQ(t2.resume_best_checkpoint().digest(),
-            sweep::ArtifactDigest("best200"));
+  EXPECT_EQ(t2.resume_best_checkpoint().digest(), ArtifactDigest("best200"));
   EXPECT_EQ(t2.resume_best_step(), 200);
 }
 
@@ -593,18 +592,17 @@ TEST_F(StoreTest, GarbageCollectionKeepsBestAndLatest) {
             std::set<std::string>(garbage.begin(), garbage.end()));
   EXPECT_EQ(deleted, 2);  // steps 100 and 300 (best = 200, latest = 400)
   std::set<std::string> g(garbage.begin(), garbage.end());
-  EXPECT_TRUE(g.count(sweep::ArtifactDigest("ck0")));
-  EXPECT_TRUE(g.count(sweep::ArtifactDigest("ck2")));
-  EXPECT_TRUE(g.count(sweep::ArtifactDigest("orphan")));
-  EXPECT_FALSE(g.count(sweep::ArtifactDigest("ck1")));
-  EXPECT_FALSE(g.count(sweep::ArtifactDigest("ck3")));
+  EXPECT_TRUE(g.count(ArtifactDigest("ck0")));
+  EXPECT_TRUE(g.count(ArtifactDigest("ck2")));
+  EXPECT_TRUE(g.count(ArtifactDigest("orphan")));
+  EXPECT_FALSE(g.count(ArtifactDigest("ck1")));
+  EXPECT_FALSE(g.count(ArtifactDigest("ck3")));
   for (const auto& d : garbage) ASSERT_OK(store_->ForgetArtifact(d));
   ASSERT_OK_AND_ASSIGN(auto cks, store_->ListCheckpoints(t.lease().job_id()));
   ASSERT_EQ(cks.checkpoints_size(), 2);
   EXPECT_TRUE(cks.checkpoints(0).is_best());
   EXPECT_TRUE(cks.checkpoints(1).is_latest());
-  ASSERT_OK_AND_ASSIGN(auto st,
-                       store_->StatArtifact(sweep::ArtifactDigest("orphan")));
+  ASSERT_OK_AND_ASSIGN(auto st, store_->StatArtifact(ArtifactDigest("orphan")));
   EXPECT_FALSE(st.exists());
 }
 

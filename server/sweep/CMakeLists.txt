@@ -1,9 +1,6 @@
 # mtmarl_sweep: sweep-file parser/expander (used by mtcoord and mtctl).
 find_package(yaml-cpp REQUIRED)
 
-# digest.h forwards to common/sha256.h (see its header).
-mtmarl_cc_library(NAME mtmarl_digest HDRS digest.h DEPS mtmarl_sha256)
-
 if(TARGET mtmarl_envs)
   set(MTMARL_SWEEP_CATALOG registry_catalog.cc)
   set(MTMARL_SWEEP_CATALOG_DEPS mtmarl_envs)
@@ -16,7 +13,7 @@ mtmarl_cc_library(NAME mtmarl_sweep
   SRCS sweep.cc sweep_parse.cc sweep_expand.cc sweep_scale.cc sweep_tasks.cc task_catalog.cc
        yaml_limits.cc ${MTMARL_SWEEP_CATALOG}
   HDRS sweep.h sweep_parse.h sweep_parser.h task_catalog.h yaml_limits.h
-  DEPS mtmarl_common mtmarl_jobspec mtmarl_coverage mtmarl_digest yaml-cpp nlohmann_json::nlohmann_json absl::status
+  DEPS mtmarl_common mtmarl_jobspec mtmarl_coverage mtmarl_sha256 yaml-cpp nlohmann_json::nlohmann_json absl::status
        absl::statusor absl::strings ${MTMARL_SWEEP_CATALOG_DEPS})
 
 mtmarl_cc_test(NAME sweep_test SRCS sweep_test.cc DEPS mtmarl_sweep LABELS unit)

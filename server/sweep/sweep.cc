@@ -6,7 +6,7 @@
 #include <vector>
 
 #include "absl/strings/str_join.h"
-#include "server/sweep/digest.h"
+#include "common/sha256.h"
 #include "server/sweep/sweep_parse.h"
 #include "server/sweep/yaml_limits.h"
 #include "yaml-cpp/yaml.h"

@@ -6,11 +6,11 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_join.h"
+#include "common/sha256.h"
 #include "jobspec/collect_spec.h"
 #include "jobspec/eval_spec.h"
 #include "jobspec/key_error.h"
 #include "jobspec/train_config.h"
-#include "server/sweep/digest.h"
 #include "server/sweep/sweep_parse.h"
 
 // The expander: the cartesian product of a parsed sweep's axes, minus its

@@ -8,6 +8,7 @@
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "common/sha256.h"
 #include "envs/coverage/coverage.h"
 #include "jobspec/collect_spec.h"
 #include "jobspec/eval_spec.h"
@@ -15,7 +16,6 @@
 #include "jobspec/sweep_keys.h"
 #include "jobspec/train_config.h"
 #include "jobspec/yaml_json.h"
-#include "server/sweep/digest.h"
 #include "server/sweep/sweep_parser.h"
 #include "yaml-cpp/yaml.h"
 

@@ -3,10 +3,10 @@
 #include <set>
 #include <string>
 
+#include "common/sha256.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
-#include "server/sweep/digest.h"
 
 namespace mtmarl::sweep {
 namespace {

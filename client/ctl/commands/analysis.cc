@@ -254,6 +254,10 @@ absl::Status CmdReport(Session& session, const std::string& sweep_id,
                 << rows.size() << " result rows ("
                 << report::ProvenanceLine(rows) << "); open " << out_dir
                 << "/index.html\n";
+  // What the sweep measured, where it has single- and multi-task cells.
+  for (const report::StMtRatio& r : report::StMtRatios(rows)) {
+    session.err() << "report: " << report::StMtReading(r) << "\n";
+  }
   return absl::OkStatus();
 }
 

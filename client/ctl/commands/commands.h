@@ -22,8 +22,8 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "client/ctl/commands/session.h"
-#include "client/ctl/output.h"
-#include "client/ctl/results.h"
+#include "client/results/output.h"
+#include "client/results/results.h"
 #include "mtmarl/v1/coordinator.pb.h"
 
 namespace mtmarl::ctl {
@@ -93,7 +93,7 @@ absl::Status CmdCheckpoints(Session& session, const std::string& job_id);
 // ------------------------------------------------------------------ results
 
 struct ResultsCommandOptions {
-  ResultsOptions results;  // filters and grouping (client/ctl/results.h)
+  ResultsOptions results;  // filters and grouping (client/results/results.h)
   std::string pivot;       // "rows=...,cols=..."
 };
 absl::Status CmdResults(Session& session, ResultsCommandOptions options);

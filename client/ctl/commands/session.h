@@ -17,7 +17,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
-#include "client/ctl/output.h"
+#include "client/results/output.h"
 #include "google/protobuf/message.h"
 #include "mtmarl/v1/coordinator.grpc.pb.h"
 #include "rpc/client.h"

@@ -1,12 +1,12 @@
-// File: client/ctl/output.h
+// File: client/results/output.h
 //
 // Output helper shared by every mtctl command: a Table (ordered columns, rows
 // of JSON scalars) rendered as an aligned text table, a JSON array of objects
 // or RFC 4180 CSV. Machine formats keep numbers unformatted (full precision)
 // and column order stable; the text table rounds floats to `precision`.
 // A Table is a plain value type; not thread-safe.
-#ifndef MTMARL_CLIENT_CTL_OUTPUT_H_
-#define MTMARL_CLIENT_CTL_OUTPUT_H_
+#ifndef MTMARL_CLIENT_RESULTS_OUTPUT_H_
+#define MTMARL_CLIENT_RESULTS_OUTPUT_H_
 
 #include <string>
 #include <vector>
@@ -53,4 +53,4 @@ std::string CsvEscape(const std::string& field);
 
 }  // namespace mtmarl::ctl
 
-#endif  // MTMARL_CLIENT_CTL_OUTPUT_H_
+#endif  // MTMARL_CLIENT_RESULTS_OUTPUT_H_

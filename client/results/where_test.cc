@@ -1,4 +1,4 @@
-#include "client/ctl/where.h"
+#include "client/results/where.h"
 
 #include <map>
 

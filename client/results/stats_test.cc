@@ -1,4 +1,4 @@
-#include "client/ctl/stats.h"
+#include "client/results/stats.h"
 
 #include <cmath>
 

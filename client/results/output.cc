@@ -1,4 +1,4 @@
-#include "client/ctl/output.h"
+#include "client/results/output.h"
 
 #include <algorithm>
 #include <cmath>

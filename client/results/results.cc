@@ -1,4 +1,4 @@
-#include "client/ctl/results.h"
+#include "client/results/results.h"
 
 #include <algorithm>
 #include <cmath>
@@ -8,8 +8,8 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "absl/strings/strip.h"
-#include "client/ctl/stats.h"
-#include "client/ctl/where.h"
+#include "client/results/stats.h"
+#include "client/results/where.h"
 #include "fmt/format.h"
 
 namespace mtmarl::ctl {

@@ -1,12 +1,12 @@
-// File: client/ctl/stats.h
+// File: client/results/stats.h
 //
 // Summary statistics over seeds for `mtctl results`: n, mean, sample standard
 // deviation (ddof = 1), standard error std/sqrt(n), min, max and a two-sided
 // 95% confidence interval mean ± t(0.975, n-1)·stderr from Student's
 // t-distribution (t = 12.71 for n = 2, 4.30 for n = 3, 1.96 as n → ∞).
 // Pure functions; thread-safe.
-#ifndef MTMARL_CLIENT_CTL_STATS_H_
-#define MTMARL_CLIENT_CTL_STATS_H_
+#ifndef MTMARL_CLIENT_RESULTS_STATS_H_
+#define MTMARL_CLIENT_RESULTS_STATS_H_
 
 #include <vector>
 
@@ -39,4 +39,4 @@ double StudentTQuantile(double p, double df);
 
 }  // namespace mtmarl::ctl
 
-#endif  // MTMARL_CLIENT_CTL_STATS_H_
+#endif  // MTMARL_CLIENT_RESULTS_STATS_H_

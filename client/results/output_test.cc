@@ -1,4 +1,4 @@
-#include "client/ctl/output.h"
+#include "client/results/output.h"
 
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"

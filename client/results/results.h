@@ -1,4 +1,4 @@
-// File: client/ctl/results.h
+// File: client/results/results.h
 //
 // The aggregation behind `mtctl results`. Input: one EvalRow per (eval job ×
 // task) as the coordinator stores it. Output: a Table.
@@ -13,8 +13,8 @@
 // Default group-by: every sweep axis except seed, i.e. `algo` plus every
 // parameter whose value varies across the selected rows, plus `split`.
 // Pure functions; thread-safe.
-#ifndef MTMARL_CLIENT_CTL_RESULTS_H_
-#define MTMARL_CLIENT_CTL_RESULTS_H_
+#ifndef MTMARL_CLIENT_RESULTS_RESULTS_H_
+#define MTMARL_CLIENT_RESULTS_RESULTS_H_
 
 #include <cstdint>
 #include <map>
@@ -24,7 +24,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "client/ctl/output.h"
+#include "client/results/output.h"
 #include "nlohmann/json.hpp"
 
 namespace mtmarl::ctl {
@@ -105,4 +105,4 @@ std::vector<std::string> CellsWithoutResults(
 
 }  // namespace mtmarl::ctl
 
-#endif  // MTMARL_CLIENT_CTL_RESULTS_H_
+#endif  // MTMARL_CLIENT_RESULTS_RESULTS_H_

@@ -1,4 +1,4 @@
-// File: client/ctl/where.h
+// File: client/results/where.h
 //
 // The `--where` filter language of `mtctl results` / `mtctl jobs`:
 //
@@ -11,8 +11,8 @@
 // numbers compare numerically, anything else as text. A field missing from a
 // record makes its comparison false (`!=` and `not in` true). A parsed
 // WhereExpr is immutable and thread-safe.
-#ifndef MTMARL_CLIENT_CTL_WHERE_H_
-#define MTMARL_CLIENT_CTL_WHERE_H_
+#ifndef MTMARL_CLIENT_RESULTS_WHERE_H_
+#define MTMARL_CLIENT_RESULTS_WHERE_H_
 
 #include <functional>
 #include <memory>
@@ -57,4 +57,4 @@ std::string ClosestMatch(const std::string& word,
 
 }  // namespace mtmarl::ctl
 
-#endif  // MTMARL_CLIENT_CTL_WHERE_H_
+#endif  // MTMARL_CLIENT_RESULTS_WHERE_H_

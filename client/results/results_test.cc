@@ -1,4 +1,4 @@
-#include "client/ctl/results.h"
+#include "client/results/results.h"
 
 #include <cmath>
 
