@@ -112,7 +112,8 @@ struct DatasetManifest {
 };
 
 // The checkpoint list's one JSON form: the manifest's "checkpoints" and the
-// collection resume state's (docs/datasets.md, 'Checkpoint list').
+// collection resume state's (docs/datasets.md, '3. Storage format', the
+// checkpoint list).
 nlohmann::json CheckpointsToJson(const std::vector<CheckpointStats>& list);
 // Parses and checks a checkpoint list: exactly `rollouts` entries, entry r is
 // rollout r, its rows start where the previous entry's end (the first at 0),
