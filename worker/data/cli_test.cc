@@ -177,11 +177,16 @@ TEST_F(CliTest, BadInputExitsNonZeroAndWritesNothing) {
   EXPECT_EQ(foreign.rc, 1);
   EXPECT_THAT(foreign.out, HasSubstr("not an mtmarl dataset"));
 
+  // Bad usage exits 2, mtdata's documented status (not CLI11's own codes).
   Result format = RunMtdata(absl::StrCat("stats ", tmp_, " --format xml"));
-  EXPECT_NE(format.rc, 0);
+  EXPECT_EQ(format.rc, 2) << format.out;
 
   Result usage = RunMtdata("collect");
-  EXPECT_NE(usage.rc, 0);
+  EXPECT_EQ(usage.rc, 2) << usage.out;
+  Result unknown_flag = RunMtdata("stats --no-such-flag");
+  EXPECT_EQ(unknown_flag.rc, 2) << unknown_flag.out;
+  Result help = RunMtdata("--help");
+  EXPECT_EQ(help.rc, 0);
 }
 
 }  // namespace

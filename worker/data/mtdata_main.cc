@@ -157,7 +157,13 @@ int main(int argc, char** argv) {
   ev->add_flag("--uncompressed-nodes", uncompressed_nodes,
                "B+tree nodes without zstd");
 
-  CLI11_PARSE(app, argc, argv);
+  // A bad command line exits 2 as documented above (CLI11_PARSE would exit
+  // with CLI11's own codes, e.g. 106); --help exits 0.
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
 
   if (iv->parsed()) {
     auto comp = ParseCompressor(import_compressor);
