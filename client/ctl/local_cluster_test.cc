@@ -145,7 +145,20 @@ TEST(LocalClusterTest, UpRestartsDeadWorkersAndDownStopsHandStartedOnes) {
   ASSERT_OK(MakeDirs(bin));
   const std::string loop =
       "trap 'exit 0' TERM\nwhile true; do sleep 0.05; done\n";
-  WriteScript(bin, "mtcoord", loop);
+  // The fake coordinator holds its --listen port, as mtcoord does: a free
+  // port nobody binds could be handed to a concurrent test's coordinator,
+  // whose workers FindWorkersOf would then count as this cluster's.
+  WriteScript(bin, "mtcoord",
+              "python3 -c 'import socket, sys, time\n"
+              "host, port = sys.argv[sys.argv.index(\"--listen\") + "
+              "1].rsplit(\":\", 1)\n"
+              "s = socket.socket()\n"
+              "s.bind((host, int(port)))\n"
+              "s.listen(1)\n"
+              "while True: time.sleep(1)' \"$@\" &\n"
+              "holder=$!\n"
+              "trap 'kill $holder; exit 0' TERM\n"
+              "while true; do sleep 0.05; done\n");
   const std::string worker = WriteScript(bin, "mtworker", loop);
   LocalClusterConfig config;
   config.data_dir = dir + "/data";
