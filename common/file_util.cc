@@ -63,10 +63,25 @@ absl::Status WriteFileAtomic(const std::string& path,
     }
     written += static_cast<size_t>(n);
   }
-  if ((options.fsync && ::fsync(fd) != 0) || ::close(fd) != 0) {
+  if (::close(fd) != 0) {
     const int err = errno;
     ::unlink(tmp.c_str());
     return ErrnoError("cannot flush", tmp, err);
+  }
+  return PublishFileAtomic(tmp, path, options);
+}
+
+absl::Status PublishFileAtomic(const std::string& tmp, const std::string& path,
+                               const AtomicWriteOptions& options) {
+  if (options.fsync) {
+    const int fd = ::open(tmp.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0 || ::fsync(fd) != 0) {
+      const int err = errno;
+      if (fd >= 0) ::close(fd);
+      ::unlink(tmp.c_str());
+      return ErrnoError("cannot flush", tmp, err);
+    }
+    ::close(fd);
   }
   if (::rename(tmp.c_str(), path.c_str()) != 0) {
     const int err = errno;

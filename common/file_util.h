@@ -36,6 +36,13 @@ absl::Status WriteFileAtomic(const std::string& path,
                              absl::string_view contents,
                              const AtomicWriteOptions& options = {});
 
+// The second half of WriteFileAtomic, for writers that stream into their own
+// temporary file `tmp` (closed, in the directory of `path`): with
+// options.fsync, fsyncs `tmp`, renames it over `path` and fsyncs the
+// directory. On error `tmp` is removed and `path` is left as it was.
+absl::Status PublishFileAtomic(const std::string& tmp, const std::string& path,
+                               const AtomicWriteOptions& options = {});
+
 // Creates a directory and its parents (like mkdir -p).
 absl::Status MakeDirs(const std::string& path);
 

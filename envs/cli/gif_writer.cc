@@ -8,6 +8,7 @@
 #include <tuple>
 
 #include "absl/strings/str_cat.h"
+#include "common/file_util.h"
 
 namespace mtmarl::envs {
 namespace {
@@ -119,12 +120,7 @@ absl::Status WriteGif(const std::string& path,
     return absl::InternalError(
         absl::StrCat("GIF: closing '", path, "': ", GifErrorString(err)));
   }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    return absl::InvalidArgumentError(
-        absl::StrCat("cannot write GIF '", path, "'"));
-  }
-  return absl::OkStatus();
+  return PublishFileAtomic(tmp, path);
 }
 
 }  // namespace mtmarl::envs

@@ -140,16 +140,8 @@ absl::Status LocalBlobStore::Finish(const std::string& digest,
     unlink(path.c_str());
     return absl::OkStatus();
   }
-  {
-    int fd = open(path.c_str(), O_RDONLY);
-    if (fd >= 0) {
-      fsync(fd);
-      close(fd);
-    }
-  }
-  if (rename(path.c_str(), dest.c_str()) != 0)
-    return Errno("publishing " + dest);
-  return absl::OkStatus();
+  // fsync, rename, fsync the directory: durable once Finish returns.
+  return PublishFileAtomic(path, dest);
 }
 
 absl::Status LocalBlobStore::Read(const std::string& digest, int64_t offset,
