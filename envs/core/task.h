@@ -31,6 +31,11 @@ struct Task {
   std::string family;    // "lbf"
   std::string scenario;  // "8x8-2p-2f"
   Split split = Split::kTrain;
+  // "" for the paper's tasks; otherwise the observation variant of a
+  // registered task ("grid": LBF's grid observation, named
+  // "lbf/<scenario>-grid"). A model trains on one variant: its FamilyLayout
+  // spans the family's tasks of that variant (envs/registry, LayoutTasksFor).
+  std::string variant;
   nlohmann::json config;  // every env parameter, as the family's Config in JSON
   EnvSpec spec;
   // Proxy-coverage descriptor (paper §"Proxy coverage"): named features, e.g.

@@ -36,7 +36,9 @@ Task GridObservationTask(const Task& task) {
   absl::StatusOr<LbfConfig> c = LbfConfigFromJson(task.config);
   MT_CHECK(task.family == "lbf" && c.ok()) << task.name;
   c->grid_observation = true;
-  return MakeLbfTask(absl::StrCat(task.scenario, "-grid"), task.split, *c);
+  Task grid = MakeLbfTask(absl::StrCat(task.scenario, "-grid"), task.split, *c);
+  grid.variant = "grid";
+  return grid;
 }
 
 }  // namespace lbf

@@ -22,8 +22,9 @@ namespace lbf {
 Task MakeLbfTask(const std::string& scenario, Split split,
                  const LbfConfig& config);
 // The same task with LbfConfig::grid_observation on, named
-// "lbf/<scenario>-grid" (not registered: the registry keeps the paper's
-// tasks). A FamilyLayout over such tasks pads rows to N_max + 3 (2 fov + 1)^2.
+// "lbf/<scenario>-grid", variant "grid" (not in the registry's lists, which
+// keep the paper's tasks; FindTask finds it). A FamilyLayout over such tasks
+// pads rows to 3 (2 fov + 1)^2 (plus N_max agent-id columns when ids are on).
 // REQUIRES task.family == "lbf".
 Task GridObservationTask(const Task& task);
 }  // namespace lbf

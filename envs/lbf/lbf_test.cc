@@ -649,7 +649,7 @@ TEST(LbfGridObservationTest, OffByDefaultAndAbsentFromTheConfigJson) {
 }
 
 // Usable in training: FamilyLayout pads grid tasks of different team sizes
-// to N_max + 3 S^2 and VecEnv's padded writes equal the raw envs'.
+// to N_max (agent ids) + 3 S^2 and VecEnv's padded writes equal the raw envs'.
 TEST(LbfGridObservationTest, FamilyLayoutAndVecEnvUseTheGridWidth) {
   std::vector<Task> tasks;
   for (const Task& t : LbfTasks()) tasks.push_back(GridObservationTask(t));

@@ -74,9 +74,25 @@ const std::vector<std::string>& Families() {
   return *kFamilies;
 }
 
+const std::vector<Task>& VariantTasks() {
+  static const std::vector<Task>* const kVariants = [] {
+    auto* variants = new std::vector<Task>();
+#ifdef MTMARL_HAVE_LBF
+    for (const Task& t : AllTasks()) {
+      if (t.family == "lbf") variants->push_back(lbf::GridObservationTask(t));
+    }
+#endif
+    return variants;
+  }();
+  return *kVariants;
+}
+
 absl::StatusOr<const Task*> FindTask(absl::string_view name) {
   const std::vector<Task>& all = AllTasks();
   for (const Task& t : all) {
+    if (t.name == name) return &t;
+  }
+  for (const Task& t : VariantTasks()) {
     if (t.name == name) return &t;
   }
   // Suggestions: closest full names, also matching a bare scenario name.
@@ -102,6 +118,15 @@ absl::StatusOr<const Task*> FindTask(absl::string_view name) {
   absl::StrAppend(&msg, " (`mtenv list` shows all ", all.size(),
                   " registered tasks)");
   return absl::NotFoundError(msg);
+}
+
+std::vector<const Task*> LayoutTasksFor(const Task& task) {
+  if (task.variant.empty()) return TasksOf(task.family);
+  std::vector<const Task*> out;
+  for (const Task& t : VariantTasks()) {
+    if (t.family == task.family && t.variant == task.variant) out.push_back(&t);
+  }
+  return out;
 }
 
 std::vector<const Task*> TasksOf(absl::string_view family,

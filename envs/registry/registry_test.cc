@@ -4,6 +4,7 @@
 
 #include "absl/strings/str_split.h"
 #include "common/status_matchers.h"
+#include "envs/core/family_layout.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
@@ -97,6 +98,29 @@ TEST(RegistryTest, PaperCatalogueHas62Tasks) {
   EXPECT_EQ(TasksOf("rware").size(), 20u);
   EXPECT_EQ(TasksOf("connector").size(), 21u);
   EXPECT_EQ(TasksOf("smax").size(), 12u);
+}
+
+// Observation variants: found by name with the base task's split, never
+// listed, and each is its own layout family (LBF grid: 9 twins of 3 channels
+// of (2 fov + 1)^2 = 75 columns, without agent ids).
+TEST(RegistryTest, GridObservationTwinsAreFoundButNotListed) {
+  if (!Built("lbf")) GTEST_SKIP() << "this build lacks lbf";
+  ASSERT_OK_AND_ASSIGN(const Task* grid, FindTask("lbf/12x12-4p-5f-grid"));
+  EXPECT_EQ(grid->variant, "grid");
+  EXPECT_EQ(grid->split, Split::kTest);
+  EXPECT_TRUE(grid->config.value("grid_observation", false));
+  ASSERT_OK_AND_ASSIGN(const Task* paper, FindTask("lbf/12x12-4p-5f"));
+  EXPECT_EQ(paper->variant, "");
+  for (const Task& t : AllTasks()) EXPECT_EQ(t.variant, "") << t.name;
+  EXPECT_EQ(VariantTasks().size(), 9u);
+  const std::vector<const Task*> grid_layout = LayoutTasksFor(*grid);
+  ASSERT_EQ(grid_layout.size(), 9u);
+  for (const Task* t : grid_layout) EXPECT_EQ(t->variant, "grid") << t->name;
+  EXPECT_EQ(LayoutTasksFor(*paper), TasksOf("lbf"));
+  ASSERT_OK_AND_ASSIGN(FamilyLayout layout,
+                       FamilyLayout::Create(grid_layout, false));
+  EXPECT_EQ(layout.obs_width(), 3 * 25);
+  EXPECT_FALSE(FindTask("lbf/12x12-4p-5f-grdi").ok());
 }
 
 }  // namespace

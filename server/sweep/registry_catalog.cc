@@ -7,13 +7,15 @@ namespace mtmarl::sweep {
 absl::StatusOr<const TaskCatalog*> RegistryTaskCatalog() {
   static const TaskCatalog* catalog = [] {
     std::vector<CatalogTask> tasks;
-    for (const auto& task : envs::AllTasks()) {
-      std::vector<double> descriptor;
-      for (const auto& [feature, value] : task.descriptor) {
-        descriptor.push_back(value);
+    for (const auto* list : {&envs::AllTasks(), &envs::VariantTasks()}) {
+      for (const auto& task : *list) {
+        std::vector<double> descriptor;
+        for (const auto& [feature, value] : task.descriptor) {
+          descriptor.push_back(value);
+        }
+        tasks.push_back({task.name, envs::SplitName(task.split), descriptor,
+                         task.spec.time_limit, task.variant});
       }
-      tasks.push_back({task.name, envs::SplitName(task.split), descriptor,
-                       task.spec.time_limit});
     }
     return new StaticTaskCatalog(std::move(tasks));
   }();

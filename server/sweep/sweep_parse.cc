@@ -596,6 +596,7 @@ void SweepParser::ParseTopLevel(const YAML::Node& root) {
   }
 
   ParseTasks(root);
+  DefaultTestTasksToVariant(root);
   for (const char* section : {"dataset", "collect", "model", "train",
                               "ablations", "eval", "resources", "retries"}) {
     ParseSection(root[section], section);

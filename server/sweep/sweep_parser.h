@@ -54,6 +54,9 @@ class SweepParser {
                         const std::string& what, const KeySpec& spec,
                         const std::string& empty_message);
   void ParseTasks(const YAML::Node& root);
+  // Without a `test_tasks` key, the default test split of a sweep whose
+  // tasks are an observation variant (LBF "-grid") is that variant's twins.
+  void DefaultTestTasksToVariant(const YAML::Node& root);
   std::string ResolveTask(const YAML::Node& node, const std::string& what);
   void ParseGrid(const YAML::Node& node);
   void ParseZip(const YAML::Node& node);
@@ -80,6 +83,10 @@ class SweepParser {
   const TaskCatalog& catalog_;
   ParsedSweep& out_;
   Problems& problems_;
+  // The observation variant of the first task named (CatalogTask::variant)
+  // and that task: every task of a sweep must share it.
+  std::string variant_;
+  std::string variant_task_;
 };
 
 }  // namespace mtmarl::sweep::internal

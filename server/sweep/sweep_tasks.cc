@@ -32,7 +32,8 @@ std::string SweepParser::ResolveTask(const YAML::Node& node,
                     "'; train and eval tasks must come from one env");
     return "";
   }
-  if (catalog_.Find(full) == nullptr) {
+  const CatalogTask* found = catalog_.Find(full);
+  if (found == nullptr) {
     std::vector<std::string> names;
     for (const auto* t : catalog_.TasksOf(family)) {
       names.push_back(t->name.substr(t->name.find('/') + 1));
@@ -45,7 +46,39 @@ std::string SweepParser::ResolveTask(const YAML::Node& node,
     Error(node, what + ": unknown task '" + name + "'" + hint);
     return "";
   }
+  if (variant_task_.empty()) {
+    variant_ = found->variant;
+    variant_task_ = full;
+  } else if (found->variant != variant_) {
+    auto describe = [](const std::string& v) {
+      return v.empty() ? std::string("the paper's observation")
+                       : "the '" + v + "' observation";
+    };
+    Error(node, what + ": task '" + name + "' has " + describe(found->variant) +
+                    " but " + variant_task_ + " has " + describe(variant_) +
+                    "; one model sees one kind of observation, so every task "
+                    "of a sweep names the same variant (e.g. '<task>-grid')");
+    return "";
+  }
   return full;
+}
+
+void SweepParser::DefaultTestTasksToVariant(const YAML::Node& root) {
+  if (variant_.empty() || root["test_tasks"]) return;
+  // The env's test split, as twins of the train tasks' observation variant.
+  std::vector<std::string> twins;
+  for (const std::string& t : out_.test_tasks) {
+    const std::string twin = t + "-" + variant_;
+    if (catalog_.Find(twin) == nullptr) {
+      Error(LocOf(root), "test_tasks: the default test task " + t +
+                             " has no '" + variant_ +
+                             "' variant; list test_tasks explicitly");
+      return;
+    }
+    twins.push_back(twin);
+  }
+  out_.test_tasks = twins;
+  out_.base["test_tasks"] = out_.test_tasks;
 }
 
 void SweepParser::ParseTasks(const YAML::Node& root) {
@@ -102,6 +135,12 @@ void SweepParser::ParseTasks(const YAML::Node& root) {
   };
 
   const YAML::Node tr = root["train_tasks"];
+  if (!tr && !variant_.empty()) {
+    Error(tt, "test_tasks: " + variant_task_ + " has the '" + variant_ +
+                  "' observation, but train_tasks defaults to the env's "
+                  "paper tasks; list train_tasks of the same variant");
+    return;
+  }
   if (!tr) {
     std::vector<std::string> all;
     for (const auto* t : catalog_.TasksOf(out_.env, "train"))

@@ -28,6 +28,14 @@ const TaskCatalog& Catalog() {
       {"lbf/17x17-8p-10f", "test"},
       {"rware/tiny-2ag", "train"},
       {"rware/tiny-4ag", "test"},
+      // LBF's grid-observation twins (an observation variant: found by
+      // name, not listed by TasksOf).
+      {"lbf/8x8-2p-2f-grid", "train", {}, 0, "grid"},
+      {"lbf/10x10-3p-3f-grid", "train", {}, 0, "grid"},
+      {"lbf/12x12-4p-5f-grid", "test", {}, 0, "grid"},
+      {"lbf/14x14-3p-3f-grid", "test", {}, 0, "grid"},
+      {"lbf/17x17-6p-8f-grid", "test", {}, 0, "grid"},
+      {"lbf/17x17-8p-10f-grid", "test", {}, 0, "grid"},
   });
   return catalog;
 }
@@ -135,6 +143,63 @@ dataset: {rollouts: 10}
   EXPECT_EQ(eval.payload["episodes"], 320);
   EXPECT_EQ(eval.payload["tasks"].size(), 5);  // 1 train + 4 test
   EXPECT_EQ(eval.depends_on[0], s.jobs[1].id);
+}
+
+// A sweep of LBF grid-observation tasks: its default test tasks are the
+// test split's grid twins, its collect jobs collect grid datasets; a sweep
+// that mixes observations is refused where the odd task is named.
+TEST(SweepTest, ObservationVariantIsOnePerSweep) {
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep s,
+                       ParseAndExpandSweep(R"(name: grid
+env: lbf
+algorithms: bc
+train_tasks: [8x8-2p-2f-grid, 10x10-3p-3f-grid]
+dataset: {rollouts: 10}
+)",
+                                           "g.yaml", Catalog()));
+  ASSERT_EQ(s.cells.size(), 1);
+  const auto& p = s.cells[0].params;
+  EXPECT_EQ(p["test_tasks"],
+            nlohmann::json({"lbf/12x12-4p-5f-grid", "lbf/14x14-3p-3f-grid",
+                            "lbf/17x17-6p-8f-grid", "lbf/17x17-8p-10f-grid"}));
+  ASSERT_EQ(s.jobs[0].kind, JobKind::kCollect);
+  EXPECT_EQ(s.jobs[0].payload["task"], "lbf/8x8-2p-2f-grid");
+  // The paper's tasks keep their defaults (no variant leaks into TasksOf).
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep paper,
+                       ParseAndExpandSweep(R"(name: paper
+env: lbf
+algorithms: bc
+dataset: {rollouts: 10}
+)",
+                                           "p.yaml", Catalog()));
+  EXPECT_EQ(paper.cells[0].params["train_tasks"].size(), 5);
+  EXPECT_EQ(paper.cells[0].params["test_tasks"][0], "lbf/12x12-4p-5f");
+
+  auto mixed = ParseAndExpandSweep(R"(name: mixed
+env: lbf
+algorithms: bc
+train_tasks: [8x8-2p-2f-grid, 10x10-3p-3f]
+dataset: {rollouts: 10}
+)",
+                                   "m.yaml", Catalog());
+  EXPECT_THAT(mixed,
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("m.yaml:4:31: train_tasks: task "
+                                 "'10x10-3p-3f' has the paper's observation "
+                                 "but lbf/8x8-2p-2f-grid has the 'grid' "
+                                 "observation")));
+  auto test_only = ParseAndExpandSweep(R"(name: t
+env: lbf
+algorithms: bc
+test_tasks: [12x12-4p-5f-grid]
+dataset: {rollouts: 10}
+)",
+                                       "t.yaml", Catalog());
+  EXPECT_THAT(test_only,
+              StatusIs(absl::StatusCode::kInvalidArgument,
+                       HasSubstr("t.yaml:4:13: test_tasks: "
+                                 "lbf/12x12-4p-5f-grid has the 'grid' "
+                                 "observation, but train_tasks defaults")));
 }
 
 TEST(SweepTest, ZipListSubsetsAndExclude) {

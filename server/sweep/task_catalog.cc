@@ -29,7 +29,7 @@ std::vector<const CatalogTask*> StaticTaskCatalog::TasksOf(
   std::vector<const CatalogTask*> out;
   const std::string prefix = env + "/";
   for (const auto& t : tasks_) {
-    if (t.name.compare(0, prefix.size(), prefix) == 0 &&
+    if (t.name.compare(0, prefix.size(), prefix) == 0 && t.variant.empty() &&
         (split.empty() || t.split == split)) {
       out.push_back(&t);
     }

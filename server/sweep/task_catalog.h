@@ -24,6 +24,10 @@ struct CatalogTask {
   // Most env steps of an episode (EnvSpec::time_limit); 0 = unknown. Bounds
   // the dataset size estimates of PlanDatasets.
   int time_limit = 0;
+  // "" for the paper's tasks; else the observation variant of the task named
+  // without its "-<variant>" suffix (envs Task::variant). Variants are found
+  // by name but not listed by TasksOf (defaults stay the paper's tasks).
+  std::string variant;
 };
 
 class TaskCatalog {

@@ -256,8 +256,19 @@ absl::StatusOr<std::unique_ptr<Sampler>> Sampler::Create(
     layout_tasks.push_back(t);
   };
   const std::string& family = s->tasks_[0]->reader->manifest().family;
+  for (const auto& td : s->tasks_) {
+    if (td->task->variant != s->tasks_[0]->task->variant) {
+      return bad(absl::StrCat(
+          "datasets of ", s->tasks_[0]->task->name, " and ", td->task->name,
+          " have different observations (variant '",
+          s->tasks_[0]->task->variant, "' vs '", td->task->variant, "')"));
+    }
+  }
   if (config.layout_scope == SamplerConfig::LayoutScope::kFamily) {
-    const std::vector<const envs::Task*> all = envs::TasksOf(family);
+    // The family's tasks of the datasets' observation variant (the paper's
+    // tasks, or e.g. their LBF grid-observation twins).
+    const std::vector<const envs::Task*> all =
+        envs::LayoutTasksFor(*s->tasks_[0]->task);
     if (all.empty()) {
       return absl::FailedPreconditionError(
           absl::StrCat("sampler: env '", family,

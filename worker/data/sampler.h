@@ -92,7 +92,9 @@ struct SamplerConfig {
 
   // Which tasks define the padded layout (N_max, A_max, block counts):
   // kFamily = every registered task of the env (train and test, so
-  // evaluation on any task of the env uses the same widths); kDatasets = the
+  // evaluation on any task of the env uses the same widths; for datasets of
+  // an observation variant, the env's tasks of that variant:
+  // envs::LayoutTasksFor); kDatasets = the
   // datasets' tasks plus `extra_layout_tasks`.
   enum class LayoutScope { kFamily, kDatasets };
   LayoutScope layout_scope = LayoutScope::kFamily;

@@ -168,8 +168,10 @@ absl::StatusOr<TaskEvalResult> EvaluateTask(model::SableNetImpl& net,
     return absl::InvalidArgumentError(absl::StrCat(
         "task '", task.name, "' is not in the model's family layout (",
         layout.tasks().empty() ? "?" : layout.tasks()[0]->family,
-        "); a checkpoint evaluates only tasks of the env family it was trained "
-        "on"));
+        ", observation variant '",
+        layout.tasks().empty() ? "?" : layout.tasks()[0]->variant,
+        "'); a checkpoint evaluates only tasks of the env family and "
+        "observation variant it was trained on"));
   }
   const model::ModelConfig& mc = net.config();
   if (layout.obs_width() != mc.obs_width ||

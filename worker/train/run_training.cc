@@ -93,6 +93,23 @@ absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(const std::string& env,
   return envs::FamilyLayout::Create(all, with_agent_id);
 }
 
+absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(
+    const std::vector<const envs::Task*>& train_tasks, bool with_agent_id) {
+  if (train_tasks.empty()) {
+    return absl::InvalidArgumentError("no train tasks to define the layout");
+  }
+  const envs::Task& first = *train_tasks.front();
+  for (const envs::Task* t : train_tasks) {
+    if (t->variant != first.variant) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "train tasks ", first.name, " and ", t->name,
+          " have different observations (variant '", first.variant, "' vs '",
+          t->variant, "'); one model trains on one kind of observation"));
+    }
+  }
+  return envs::FamilyLayout::Create(envs::LayoutTasksFor(first), with_agent_id);
+}
+
 namespace {
 
 model::ModelConfig CompleteModel(const TrainJobConfig& config,
@@ -113,7 +130,7 @@ absl::StatusOr<model::ModelConfig> TrainedModelConfig(
   ASSIGN_OR_RETURN(std::vector<const envs::Task*> tasks,
                    ResolveTrainTasks(config));
   ASSIGN_OR_RETURN(envs::FamilyLayout layout,
-                   FamilyLayoutFor(config.env, config.with_agent_id));
+                   FamilyLayoutFor(tasks, config.with_agent_id));
   return CompleteModel(config, layout, *tasks.front());
 }
 
@@ -129,7 +146,7 @@ absl::StatusOr<TrainResult> RunTraining(const TrainJobConfig& config,
     RETURN_IF_ERROR(eval::CheckReferenceReturn(task, ref));
   }
   ASSIGN_OR_RETURN(envs::FamilyLayout layout,
-                   FamilyLayoutFor(config.env, config.with_agent_id));
+                   FamilyLayoutFor(tasks, config.with_agent_id));
 
   TrainerOptions opts;
   opts.model = CompleteModel(config, layout, *tasks.front());

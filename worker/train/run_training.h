@@ -45,6 +45,12 @@ absl::StatusOr<std::vector<const envs::Task*>> ResolveTrainTasks(
     const TrainJobConfig& config);
 absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(const std::string& env,
                                                    bool with_agent_id);
+// The layout a model of `train_tasks` uses: envs::LayoutTasksFor of the
+// first (the family's paper tasks, or their observation variant, e.g. LBF's
+// grid observation). INVALID_ARGUMENT when the tasks mix variants: one model
+// sees one kind of observation.
+absl::StatusOr<envs::FamilyLayout> FamilyLayoutFor(
+    const std::vector<const envs::Task*>& train_tasks, bool with_agent_id);
 
 // The complete network config RunTraining trains for `config`: config.model
 // with obs_width and num_actions from the env's family layout (agent ids as

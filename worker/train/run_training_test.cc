@@ -7,11 +7,14 @@
 
 #include <filesystem>
 
+#include "absl/strings/match.h"
 #include "common/file_util.h"
 #include "common/provenance.h"
 #include "common/rng.h"
 #include "common/status_matchers.h"
+#include "envs/registry/registry.h"
 #include "worker/checkpoint/checkpoint.h"
+#include "worker/data/collect.h"
 #include "worker/eval/evaluator.h"
 #include "worker/model/sable.h"
 
@@ -137,6 +140,69 @@ TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
       RunTraining(bad, nullptr, StopToken(), RunOptions()).status(),
       ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
                                   ::testing::HasSubstr("dataset_dirs")));
+}
+
+// LBF's grid observation trains like any task: a dataset collected on the
+// "-grid" twin, the sampler and the model on the grid family layout (3
+// channels of (2 fov + 1)^2 = 75 features), checkpoint meta naming the grid
+// tasks, and evaluation on a held-out grid task. A vector task is refused by
+// that model, and a mix of variants is refused before training.
+TEST(RunTrainingTest, GridObservationTasksTrainAndEvaluate) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("run_training_grid"));
+  data::CollectConfig cc;
+  cc.task = "lbf/8x8-2p-2f-grid";
+  cc.out_dir = dir + "/dataset";
+  cc.rollouts = 2;
+  cc.episodes_per_rollout = 2;
+  cc.reference_episodes = 4;
+  cc.show_progress = false;
+  ASSERT_OK(data::CollectDataset(cc).status());
+
+  TrainJobConfig cfg;
+  cfg.env = "lbf";
+  cfg.train_tasks = {"lbf/8x8-2p-2f-grid"};
+  cfg.dataset_dirs = {cc.out_dir};
+  cfg.algorithm.kind = algos::AlgorithmKind::kBc;
+  cfg.model.embed_dim = 16;
+  cfg.model.heads = 2;
+  cfg.train.updates = 2;
+  cfg.train.batch_size = 4;
+  cfg.train.seq_len = 5;
+  cfg.train.eval_every = 2;
+  cfg.train.eval_episodes = 2;
+  cfg.train.device = "cpu";
+  cfg.out_dir = dir + "/train";
+  cfg.reference_returns = {{"lbf/8x8-2p-2f-grid", 1.0}};
+  ASSERT_OK_AND_ASSIGN(model::ModelConfig m, TrainedModelConfig(cfg));
+  EXPECT_EQ(m.obs_width, 3 * 5 * 5);
+  ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(cfg, nullptr, StopToken()));
+  EXPECT_EQ(r.steps, 2);
+  ASSERT_OK_AND_ASSIGN(checkpoint::CheckpointInfo info,
+                       checkpoint::ReadCheckpointInfo(r.best_checkpoint));
+  const nlohmann::json& names = info.meta[checkpoint::kMetaLayoutTasks];
+  ASSERT_EQ(names.size(), 9u);
+  for (const auto& n : names) {
+    EXPECT_TRUE(absl::EndsWith(n.get<std::string>(), "-grid")) << n;
+  }
+
+  eval::EvalJobConfig ec;
+  ec.checkpoint = r.best_checkpoint;
+  ec.device = "cpu";
+  ec.options.episodes = 2;
+  ec.tasks = {"lbf/12x12-4p-5f-grid"};
+  ASSERT_OK_AND_ASSIGN(eval::EvalReport report, eval::EvaluateCheckpoint(ec));
+  ASSERT_EQ(report.tasks.size(), 1u);
+  EXPECT_EQ(report.tasks[0].episodes, 2);
+  ec.tasks = {"lbf/12x12-4p-5f"};
+  EXPECT_THAT(eval::EvaluateCheckpoint(ec).status(),
+              ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
+                                          ::testing::HasSubstr("variant")));
+
+  TrainJobConfig mixed = cfg;
+  mixed.train_tasks = {"lbf/8x8-2p-2f-grid", "lbf/10x10-3p-3f"};
+  EXPECT_THAT(TrainedModelConfig(mixed).status(),
+              ::mtmarl::testing::StatusIs(absl::StatusCode::kInvalidArgument,
+                                          ::testing::HasSubstr("variant")));
 }
 
 // The default training job is the paper's network: no agent ids, so on RWARE
