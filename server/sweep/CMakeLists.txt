@@ -17,5 +17,6 @@ mtmarl_cc_library(NAME mtmarl_sweep
        absl::statusor absl::strings ${MTMARL_SWEEP_CATALOG_DEPS})
 
 mtmarl_cc_test(NAME sweep_test SRCS sweep_test.cc DEPS mtmarl_sweep LABELS unit)
+mtmarl_cc_test(NAME sweep_import_test SRCS sweep_import_test.cc DEPS mtmarl_sweep LABELS unit)
 mtmarl_cc_test(NAME sweep_scale_test SRCS sweep_scale_test.cc DEPS mtmarl_sweep LABELS unit)
 mtmarl_cc_test(NAME yaml_limits_test SRCS yaml_limits_test.cc DEPS mtmarl_sweep LABELS unit)
