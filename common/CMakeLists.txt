@@ -1,6 +1,6 @@
 mtmarl_cc_library(NAME mtmarl_common
-  SRCS status_macros.cc logging.cc rng.cc file_util.cc progress.cc
-  HDRS status_macros.h logging.h rng.h file_util.h progress.h
+  SRCS status_macros.cc logging.cc rng.cc file_util.cc progress.cc dir_archive.cc
+  HDRS status_macros.h logging.h rng.h file_util.h progress.h dir_archive.h
   DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json Threads::Threads)
 
 if(MTMARL_BUILD_TESTS)

@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 #include <set>
 #include <string>
@@ -7,6 +8,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "common/dir_archive.h"
 #include "common/file_util.h"
 #include "common/rng.h"
 #include "common/status_macros.h"
@@ -126,6 +128,36 @@ TEST(RngTest, StateRoundTripsAndBadStateIsRejected) {
               StatusIs(absl::StatusCode::kInvalidArgument));
   EXPECT_THAT(b.RestoreState("xoshiro256ss:" + std::string(64, 'z')),
               StatusIs(absl::StatusCode::kInvalidArgument));
+}
+
+// The same contents pack to the same bytes whatever the files' times and
+// creation order (a dataset's digest names its data), and unpack whole.
+TEST(DirArchiveTest, PackIsDeterministicAndUnpacksWhole) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("mtmarl_common_test"));
+  ASSERT_OK(MakeDirs(dir + "/a/sub"));
+  ASSERT_OK(MakeDirs(dir + "/b/sub"));
+  ASSERT_OK(WriteFileAtomic(dir + "/a/x", "one"));
+  ASSERT_OK(WriteFileAtomic(dir + "/a/sub/y", "two"));
+  ASSERT_OK(WriteFileAtomic(dir + "/b/sub/y", "two"));  // other order
+  ASSERT_OK(WriteFileAtomic(dir + "/b/x", "one"));
+  std::filesystem::last_write_time(
+      dir + "/b/x",
+      std::filesystem::file_time_type::clock::now() - std::chrono::hours(50));
+  ASSERT_OK(PackDir(dir + "/a", dir + "/a.tar"));
+  ASSERT_OK(PackDir(dir + "/b", dir + "/b.tar"));
+  ASSERT_OK_AND_ASSIGN(std::string ta, ReadFile(dir + "/a.tar"));
+  ASSERT_OK_AND_ASSIGN(std::string tb, ReadFile(dir + "/b.tar"));
+  EXPECT_EQ(ta, tb);
+  ASSERT_OK(WriteFileAtomic(dir + "/b/x", "One"));
+  ASSERT_OK(PackDir(dir + "/b", dir + "/b.tar"));
+  EXPECT_NE(ReadFile(dir + "/b.tar").value_or(""), ta);
+  ASSERT_OK(UnpackTar(dir + "/a.tar", dir + "/c"));
+  EXPECT_EQ(ReadFile(dir + "/c/x").value_or(""), "one");
+  EXPECT_EQ(ReadFile(dir + "/c/sub/y").value_or(""), "two");
+  EXPECT_THAT(UnpackTar(dir + "/missing.tar", dir + "/d"), Not(IsOk()));
+  EXPECT_THAT(PackDir(dir + "/missing", dir + "/e.tar"),
+              StatusIs(absl::StatusCode::kInternal, HasSubstr("tar")));
+  ASSERT_OK(RemoveAll(dir));
 }
 
 TEST(FileUtilTest, AtomicWriteThenRead) {

@@ -4,8 +4,8 @@
 // <cache_dir>: blobs/<hex> (verified by sha256 on download) and
 // unpacked/<hex>/ (a tar blob extracted once). Files appear atomically
 // (temp + rename), so concurrent slots and restarts never see partial data.
-// Also packs a directory into a deterministic tar (sorted names, zero mtimes
-// and owners: the same dataset always gets the same digest).
+// Tar blobs are packed and unpacked by common/dir_archive.h (shared with
+// `mtctl submit`, which packs imported datasets the same way).
 // No eviction (documented in docs/local-cluster.md). Thread-safe.
 #ifndef MTMARL_WORKER_PROCESS_CACHE_H_
 #define MTMARL_WORKER_PROCESS_CACHE_H_
@@ -13,7 +13,6 @@
 #include <memory>
 #include <mutex>
 #include <string>
-#include <vector>
 
 #include "absl/status/statusor.h"
 #include "rpc/client.h"
@@ -37,15 +36,6 @@ class ArtifactCache {
   std::shared_ptr<rpc::Client> conn_;
   std::mutex mu_;
 };
-
-// Packs `dir` (its contents, not the directory itself) into `tar_path`.
-absl::Status PackDir(const std::string& dir, const std::string& tar_path);
-// Unpacks `tar_path` into the new directory `dir`.
-absl::Status UnpackTar(const std::string& tar_path, const std::string& dir);
-
-// Runs argv (argv[0] looked up in PATH), waits; error with the output tail
-// when it exits non-zero.
-absl::Status RunCommand(const std::vector<std::string>& argv);
 
 }  // namespace mtmarl::worker
 

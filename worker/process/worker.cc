@@ -15,6 +15,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "common/dir_archive.h"
 #include "common/file_util.h"
 #include "common/logging.h"
 #include "common/provenance.h"
