@@ -21,7 +21,12 @@ const std::vector<KeySpec>& JobSweepKeys(const std::string& section) {
   static const std::map<std::string, std::vector<KeySpec>> keys = {
       {"dataset",
        {{"rollouts", V::kInt, nullptr, 1, {}, true},
-        {"quality", V::kString, c.quality, 0, {"all", "low", "high"}}}},
+        {"quality", V::kString, c.quality, 0, {"all", "low", "high"}},
+        // Sweep-level: `{<train task>: <ref>}` or one `<ref>` (an artifact
+        // digest or a dataset directory), read by the sweep parser; each
+        // cell's payload holds its imported tasks' digests. With it,
+        // `rollouts` is required only when some task is still collected.
+        {"import", V::kString, nullptr}}},
       {"collect",
        {{"episodes_per_rollout", V::kInt, c.episodes_per_rollout, 1},
         // No default, so files without it keep their job ids.

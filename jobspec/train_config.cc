@@ -219,9 +219,11 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j,
     at = "dataset";
     if (j.contains("dataset")) {
       const json& d = j.at("dataset");
-      // rollouts sizes the collect jobs; the train job reads the rest.
+      // rollouts sizes the collect jobs and import names the imported
+      // datasets (their digests: part of the cell's identity); the train
+      // job reads the rest.
       RETURN_IF_ERROR(jobspec::CheckKnownKeys(
-          d, "dataset", {"rollouts", "quality", "max_rollouts"}));
+          d, "dataset", {"rollouts", "quality", "max_rollouts", "import"}));
       at = "dataset.quality";
       c.quality = d.value("quality", c.quality);
       at = "dataset.max_rollouts";

@@ -10,7 +10,7 @@ else()
 endif()
 
 mtmarl_cc_library(NAME mtmarl_sweep
-  SRCS sweep.cc sweep_parse.cc sweep_expand.cc sweep_scale.cc sweep_tasks.cc task_catalog.cc
+  SRCS sweep.cc sweep_parse.cc sweep_expand.cc sweep_import.cc sweep_scale.cc sweep_tasks.cc task_catalog.cc
        yaml_limits.cc ${MTMARL_SWEEP_CATALOG}
   HDRS sweep.h sweep_parse.h sweep_parser.h task_catalog.h yaml_limits.h
   DEPS mtmarl_common mtmarl_jobspec mtmarl_coverage mtmarl_sha256 yaml-cpp nlohmann_json::nlohmann_json absl::status

@@ -23,6 +23,8 @@ const char* JobKindName(JobKind kind) {
       return "train";
     case JobKind::kEval:
       return "eval";
+    case JobKind::kImport:
+      return "import";
   }
   return "unknown";
 }

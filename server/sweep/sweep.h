@@ -5,8 +5,9 @@
 // (YAML, docs/sweep-file.md) is validated as a whole — every problem is listed
 // as `file:line:col: message` — and expanded into cells (one training
 // configuration each) and jobs: collect jobs (one per task x dataset variant,
-// deduplicated by content hash), one train job per cell (depending on its
-// collect jobs) and eval jobs (depending on their train job).
+// deduplicated by content hash), import jobs (one per dataset the file
+// imports, `dataset.import`), one train job per cell (depending on its
+// collect and import jobs) and eval jobs (depending on their train job).
 //
 // Identity is content-addressed: cell id = hash(canonical training params),
 // job ids = hash(payload), so expanding the same file twice gives the same ids
@@ -18,6 +19,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/statusor.h"
@@ -27,8 +29,9 @@
 
 namespace mtmarl::sweep {
 
-// Job kinds as strings in payloads and the index: "collect", "train", "eval".
-enum class JobKind { kCollect = 1, kTrain = 2, kEval = 3 };
+// Job kinds as strings in payloads and the index: "collect", "train", "eval",
+// "import" (the values of v1::JobKind).
+enum class JobKind { kCollect = 1, kTrain = 2, kEval = 3, kImport = 4 };
 const char* JobKindName(JobKind kind);
 
 // One problem in a sweep file (1-based line/column; 0 = unknown).
@@ -39,11 +42,11 @@ struct SweepProblem {
 };
 
 struct ExpandedJob {
-  std::string id;  // "c-<16 hex>", "t-<cell id>", "e-<16 hex>"
+  std::string id;  // "c-<16 hex>", "i-<16 hex>", "t-<cell id>", "e-<16 hex>"
   JobKind kind = JobKind::kCollect;
   std::string queue;  // "gpu" | "cpu"
   std::vector<std::string> depends_on;
-  std::string cell_id;  // empty for collect
+  std::string cell_id;  // empty for collect and import
   nlohmann::json
       axes;  // axis -> value of the cell (eval: + eval axes); {} for collect
   nlohmann::json payload;  // what the worker receives (docs/coordinator.md)
@@ -67,9 +70,9 @@ struct ExpandedSweep {
   std::string spec_hash;          // sha256 over the sorted job ids
   std::vector<std::string> axes;  // axis names in expansion order
   std::vector<ExpandedCell> cells;
-  // Topological order: collect jobs, then train, then eval.
+  // Topological order: import jobs, collect jobs, then train, then eval.
   std::vector<ExpandedJob> jobs;
-  int num_collect = 0, num_train = 0, num_eval = 0;
+  int num_collect = 0, num_train = 0, num_eval = 0, num_import = 0;
 };
 
 struct ExpandOptions {
@@ -117,6 +120,35 @@ struct DatasetPlan {
 };
 std::vector<DatasetPlan> PlanDatasets(const ExpandedSweep& sweep,
                                       const TaskCatalog& catalog);
+
+// "sha256:" followed by 64 lowercase hex digits (an artifact digest).
+bool IsArtifactDigest(const std::string& ref);
+
+// One value of a file's `dataset.import`, as written in its text: what
+// `mtctl submit` reads to pack and upload each path and to put the digest in
+// its place before the text is sent (so the coordinator and the stored
+// sweep see digests only; the lines of the file are unchanged, columns
+// after a replaced value on its line shift).
+struct DatasetImportRef {
+  // "lbf/8x8-2p-2f" (the key, with the file's env when it has no '/');
+  // empty for the scalar form (the one train task of every cell).
+  std::string task;
+  std::string ref;  // the value: "sha256:<64 hex>" or a path
+  bool is_path = false;
+  int line = 0, column = 0;  // 1-based, of the value
+  // Paths only: the value's bytes in the text, quotes included.
+  size_t offset = 0, length = 0;
+};
+// The refs of `text` in file order; none when the text has no
+// `dataset.import` or does not parse (ParseAndExpandSweep reports that).
+// INVALID_ARGUMENT ("file:line:col: ...") for a path written so that its
+// extent in the text is unclear (an alias, a block or multi-line scalar).
+absl::StatusOr<std::vector<DatasetImportRef>> FindDatasetImports(
+    const std::string& text, const std::string& file_name);
+// `text` with each ref's value replaced by its digest (double-quoted).
+std::string ReplaceDatasetImports(
+    std::string text,
+    std::vector<std::pair<DatasetImportRef, std::string>> replacements);
 
 // The sweep id for a sweep name.
 std::string SweepIdForName(const std::string& name);

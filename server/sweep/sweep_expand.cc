@@ -14,8 +14,9 @@
 #include "server/sweep/sweep_parse.h"
 
 // The expander: the cartesian product of a parsed sweep's axes, minus its
-// exclusions, as cells (content-addressed), collect jobs (deduplicated),
-// train and eval jobs with their payloads in the job vocabulary.
+// exclusions, as cells (content-addressed), collect and import jobs
+// (deduplicated), train and eval jobs with their payloads in the job
+// vocabulary.
 namespace mtmarl::sweep::internal {
 
 namespace {
@@ -78,9 +79,17 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
   const int max_errors = parsed.base.at("retries").value("errors", 3);
   const int max_lost = parsed.base.at("retries").value("lost", 5);
 
-  std::map<std::string, size_t> job_index;  // id -> index in out.jobs (collect)
+  std::map<std::string, size_t> job_index;   // id -> index (collect, import)
   std::map<std::string, size_t> cell_index;  // id -> index in out.cells
-  std::vector<ExpandedJob> collects, trains, evals;
+  std::vector<ExpandedJob> imports, collects, trains, evals;
+  // dataset.import: the train tasks of the cells (an entry for another task
+  // is a mistake) and the problems reported once.
+  std::set<std::string> cell_train_tasks;
+  std::set<std::string> import_errors_reported;
+  auto import_error = [&](Loc loc, const std::string& message) {
+    if (import_errors_reported.insert(message).second)
+      problems->Error(loc, message);
+  };
   std::vector<size_t> exclude_hits(parsed.excludes.size(), 0);
   std::set<std::pair<int, int>> batch_errors_reported;
   std::set<std::string> cell_errors_reported;
@@ -135,6 +144,8 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
 
     // Per-cell checks.
     const auto& train_tasks = config["train_tasks"];
+    for (const auto& t : train_tasks)
+      cell_train_tasks.insert(t.get<std::string>());
     const long long batch = config["train"].value("batch_size", 0LL);
     if (batch < static_cast<long long>(train_tasks.size())) {
       Loc loc = locs.count("train.batch_size") ? locs["train.batch_size"]
@@ -155,6 +166,42 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
       }
       continue;
     }
+
+    // The cell's imported datasets (task -> digest), written into its
+    // `dataset` so that the cell id covers the data it trains on; cells
+    // without imports keep their ids.
+    json cell_imports = json::object();
+    bool imports_ok = true;
+    for (const auto& task_json : train_tasks) {
+      const std::string task = task_json.get<std::string>();
+      for (const DatasetImport& imp : parsed.imports) {
+        if (!imp.task.empty() && imp.task != task) continue;
+        if (imp.task.empty() && train_tasks.size() != 1) {
+          import_error(imp.loc,
+                       "dataset.import: one PATH is the dataset of a cell's "
+                       "one train task, but a cell trains on " +
+                           std::to_string(train_tasks.size()) +
+                           " tasks; give a mapping task: PATH");
+          imports_ok = false;
+          break;
+        }
+        if (!IsArtifactDigest(imp.ref)) {
+          import_error(
+              imp.loc,
+              "dataset.import" + (imp.task.empty() ? "" : "." + imp.task) +
+                  ": '" + imp.ref +
+                  "' is a path on the submitting machine; `mtctl submit` "
+                  "uploads it and sends its digest (or give sha256:<64 "
+                  "hex> of a dataset on the coordinator)");
+          imports_ok = false;
+          break;
+        }
+        cell_imports[task] = imp.ref;
+        break;
+      }
+    }
+    if (!imports_ok) continue;
+    if (!cell_imports.empty()) config["dataset"]["import"] = cell_imports;
 
     // Every cell is parsed by the code the worker runs on its payload, so a
     // cell a worker would refuse fails here, at the line of its key.
@@ -196,17 +243,55 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
       cell.axes = cell_axes;
       cell.params = config;
       cell.train_job_id = "t-" + cell_id;
-      // Collect jobs, one per train task x dataset variant.
+      // Collect jobs, one per train task x dataset variant; an imported
+      // task's import job instead.
       json datasets = json::array();
       std::vector<std::string> deps;
+      // The collect jobs' `dataset` never names imports, so adding an
+      // import for one task keeps the other tasks' collect ids.
+      json collect_dataset = config["dataset"];
+      collect_dataset.erase("import");
       for (const auto& task_json : train_tasks) {
         const std::string task = task_json.get<std::string>();
+        if (cell_imports.contains(task)) {
+          json payload = {
+              {"schema", kSchemaVersion}, {"kind", "import"},
+              {"env", parsed.env},        {"task", task},
+              {"split", "train"},         {"artifact", cell_imports[task]}};
+          const std::string id = "i-" + ShortHash(payload.dump());
+          if (!job_index.count(id)) {
+            ExpandedJob job;
+            job.id = id;
+            job.kind = JobKind::kImport;
+            job.queue = collect_queue;  // never leased: created SUCCEEDED
+            job.axes = json::object();
+            job.payload = std::move(payload);
+            job.payload["job_id"] = id;
+            job.priority = parsed.priority;
+            job.max_error_retries = max_errors;
+            job.max_lost_retries = max_lost;
+            job_index[id] = imports.size();
+            imports.push_back(std::move(job));
+          }
+          deps.push_back(id);
+          datasets.push_back({{"task", task},
+                              {"import_job", id},
+                              {"input", "dataset/" + task}});
+          continue;
+        }
+        if (!collect_dataset.contains("rollouts")) {
+          import_error(parsed.dataset_loc,
+                       "'dataset.rollouts' is required: task '" + task +
+                           "' is collected (it has no entry in "
+                           "dataset.import)");
+          continue;
+        }
         json payload = {{"schema", kSchemaVersion},
                         {"kind", "collect"},
                         {"env", parsed.env},
                         {"task", task},
                         {"split", "train"},
-                        {"dataset", config["dataset"]},
+                        {"dataset", collect_dataset},
                         {"collect", config["collect"]}};
         if (!spec_ok(jobspec::CollectSpecFromPayload(payload).status())) {
           continue;
@@ -300,6 +385,17 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
       evals.push_back(std::move(ev));
     }
   }
+  for (const DatasetImport& imp : parsed.imports) {
+    if (!imp.task.empty() && !cell_train_tasks.count(imp.task)) {
+      std::vector<std::string> tasks(cell_train_tasks.begin(),
+                                     cell_train_tasks.end());
+      problems->Error(imp.key_loc,
+                      "dataset.import: '" + imp.task +
+                          "' is not a train task of any cell (they train "
+                          "on: " +
+                          absl::StrJoin(tasks, ", ") + ")");
+    }
+  }
   for (size_t e = 0; e < parsed.excludes.size(); ++e) {
     if (exclude_hits[e] == 0) {
       problems->Error(parsed.excludes[e].first,
@@ -312,11 +408,13 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
                     "the sweep expands to no cells (every cell was excluded)");
     return absl::InvalidArgumentError("problems");
   }
+  out.num_import = static_cast<int>(imports.size());
   out.num_collect = static_cast<int>(collects.size());
   out.num_train = static_cast<int>(trains.size());
   out.num_eval = static_cast<int>(evals.size());
-  out.jobs.reserve(collects.size() + trains.size() + evals.size());
-  for (auto* v : {&collects, &trains, &evals}) {
+  out.jobs.reserve(imports.size() + collects.size() + trains.size() +
+                   evals.size());
+  for (auto* v : {&imports, &collects, &trains, &evals}) {
     for (auto& j : *v) out.jobs.push_back(std::move(j));
   }
   std::vector<std::string> ids;

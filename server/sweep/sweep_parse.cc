@@ -222,6 +222,10 @@ void SweepParser::ParseSection(const YAML::Node& node,
       }
       continue;
     }
+    if (section == "dataset" && key == "import") {
+      ParseDatasetImport(kv.second);
+      continue;
+    }
     if (section == "eval" && key == "env") {
       if (kv.second.IsScalar() && !out_.env.empty() &&
           kv.second.Scalar() != out_.env) {
@@ -266,9 +270,14 @@ void SweepParser::ParseSection(const YAML::Node& node,
       }
     }
   }
-  // Required keys must be present as a value or an axis.
+  // Required keys must be present as a value or an axis. With imports,
+  // `dataset.rollouts` is needed only by the tasks that are collected: the
+  // expander checks it per cell.
+  if (section == "dataset") out_.dataset_loc = LocOf(node);
+  const bool defer_rollouts = section == "dataset" && node["import"];
   for (const auto& spec : specs) {
     if (!spec.required) continue;
+    if (defer_rollouts && std::string(spec.key) == "rollouts") continue;
     const std::string path = section + "." + spec.key;
     bool as_axis = std::find(out_.axis_names.begin(), out_.axis_names.end(),
                              path) != out_.axis_names.end();
@@ -292,7 +301,8 @@ const KeySpec* SweepParser::ResolvePath(const YAML::Node& key_node,
     std::vector<std::string> all;
     for (const auto& s : AxisSections()) {
       for (const auto& spec : SectionSpec(s)) {
-        if (std::string(spec.key) != "on" && std::string(spec.key) != "env") {
+        if (std::string(spec.key) != "on" && std::string(spec.key) != "env" &&
+            std::string(spec.key) != "import") {
           all.push_back(s + "." + spec.key);
         }
       }
@@ -305,6 +315,12 @@ const KeySpec* SweepParser::ResolvePath(const YAML::Node& key_node,
   }
   *path = {section, sub};
   if (section == "extra") return &kFree;
+  if (section == "dataset" && sub == "import") {
+    Error(key_node,
+          "dataset.import cannot be a sweep axis: give one mapping "
+          "task: PATH under 'dataset:'");
+    return nullptr;
+  }
   const auto& specs = SectionSpec(section);
   for (const auto& spec : specs) {
     if (sub == spec.key && sub != "on" && sub != "env") return &spec;

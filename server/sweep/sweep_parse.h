@@ -69,6 +69,14 @@ class Problems {
   std::vector<SweepProblem> items_;
 };
 
+// One entry of `dataset.import` (docs/sweep-file.md, 'Imported datasets').
+struct DatasetImport {
+  std::string task;  // full name, "lbf/8x8-2p-2f"; empty for the scalar form
+  std::string ref;   // "sha256:<64 hex>" or a path (refused at expansion)
+  Loc loc;           // of the value
+  Loc key_loc;       // of the task key (the value's, for the scalar form)
+};
+
 // What the parser found: the base configuration (defaults and scalars, in
 // the job vocabulary) and the axes to expand over it.
 struct ParsedSweep {
@@ -82,6 +90,13 @@ struct ParsedSweep {
   std::vector<std::string> eval_on = {"train", "test"};
   std::vector<std::pair<Loc, json>> excludes;  // rule location, rule
   int priority = 0;
+  // `dataset.import`: per task (mapping form), or one entry with an empty
+  // task (scalar form: the one train task of every cell). Not in `base`:
+  // the expander writes each cell's own imports into its `dataset`.
+  std::vector<DatasetImport> imports;
+  // Where `dataset` is, for "dataset.rollouts is required" when a collected
+  // task needs it (the parser defers that check when there are imports).
+  Loc dataset_loc;
 };
 
 // Parses the root mapping of a sweep file into `out`, reporting every

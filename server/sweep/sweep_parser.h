@@ -54,6 +54,8 @@ class SweepParser {
                         const std::string& what, const KeySpec& spec,
                         const std::string& empty_message);
   void ParseTasks(const YAML::Node& root);
+  // `dataset.import` (sweep_import.cc).
+  void ParseDatasetImport(const YAML::Node& node);
   std::string ResolveTask(const YAML::Node& node, const std::string& what);
   void ParseGrid(const YAML::Node& node);
   void ParseZip(const YAML::Node& node);
