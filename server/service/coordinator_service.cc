@@ -28,6 +28,7 @@ void FillDryRun(const sweep::ExpandedSweep& sw, int max_listed,
   out->set_num_collect_jobs(sw.num_collect);
   out->set_num_train_jobs(sw.num_train);
   out->set_num_eval_jobs(sw.num_eval);
+  out->set_num_import_jobs(sw.num_import);
   out->set_spec_hash(sw.spec_hash);
   for (const auto& a : sw.axes) out->add_axes(a);
   for (const auto& c : sw.cells) {

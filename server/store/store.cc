@@ -59,6 +59,7 @@ v1::JobKind ParseJobKind(const std::string& name) {
   if (name == "collect") return v1::COLLECT;
   if (name == "train") return v1::TRAIN;
   if (name == "eval") return v1::EVAL;
+  if (name == "import") return v1::IMPORT;
   return v1::JOB_KIND_UNSPECIFIED;
 }
 

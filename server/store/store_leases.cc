@@ -159,17 +159,21 @@ absl::StatusOr<std::optional<v1::Assignment>> Store::Claim(
                   "d.dep_id WHERE d.job_id=?1 ORDER BY d.dep_id, o.name"));
           in.Bind(1, job_id);
           json payload = json::parse(a.payload_json(), nullptr, false);
-          std::map<std::string, std::string> collect_to_task;
+          // The job (collect or import) that made each task's dataset.
+          std::map<std::string, std::string> maker_to_task;
           if (payload.is_object() && payload["datasets"].is_array()) {
             for (const auto& d : payload["datasets"]) {
-              collect_to_task[d.value("collect_job", "")] = d.value("task", "");
+              const std::string maker = d.contains("import_job")
+                                            ? d.value("import_job", "")
+                                            : d.value("collect_job", "");
+              maker_to_task[maker] = d.value("task", "");
             }
           }
           while (true) {
             ASSIGN_OR_RETURN(bool r, in.Step());
             if (!r) break;
             auto* ref = a.add_inputs();
-            const std::string task = collect_to_task[in.Text(3)];
+            const std::string task = maker_to_task[in.Text(3)];
             ref->set_name(in.Text(0) == "dataset" && !task.empty()
                               ? "dataset/" + task
                               : in.Text(0));

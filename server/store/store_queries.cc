@@ -31,6 +31,8 @@ const char* KindName(v1::JobKind k) {
       return "train";
     case v1::EVAL:
       return "eval";
+    case v1::IMPORT:
+      return "import";
     default:
       return "";
   }

@@ -2,9 +2,12 @@
 //
 // Store::Submit and FindSubmitRequest: recording an expanded sweep (sweep,
 // cells, jobs with their initial states and dependencies) in one
-// transaction, idempotent by request id.
+// transaction, idempotent by request id. Import jobs (`dataset.import`) are
+// recorded SUCCEEDED with their artifact as output `dataset`, so their
+// train jobs lease it like a collected dataset.
 
 #include <algorithm>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -57,6 +60,32 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
         resp.set_replayed(true);
         return absl::OkStatus();
       }
+    }
+    // Every imported dataset must already be on the coordinator (mtctl
+    // submit uploads it first); otherwise nothing is created.
+    std::map<std::string, int64_t> import_sizes;  // digest -> bytes
+    for (const auto& job : sw.jobs) {
+      if (job.kind != sweep::JobKind::kImport) continue;
+      const std::string digest = job.payload.value("artifact", "");
+      const std::string task = job.payload.value("task", "");
+      ASSIGN_OR_RETURN(Stmt a,
+                       db->Prepare("SELECT size_bytes, kind FROM artifacts "
+                                   "WHERE digest=?1 AND state='live'"));
+      a.Bind(1, digest);
+      ASSIGN_OR_RETURN(bool row, a.Step());
+      if (!row) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "dataset.import: the dataset of task ", task, " (", digest,
+            ") is not on the coordinator; give the dataset directory's path "
+            "in dataset.import (mtctl submit uploads it) or upload it first; "
+            "nothing was created"));
+      }
+      if (a.Text(1) != "dataset") {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "dataset.import: artifact ", digest, " named for task ", task,
+            " is a ", a.Text(1), ", not a dataset; nothing was created"));
+      }
+      import_sizes[digest] = a.Int(0);
     }
     bool sweep_paused = false;
     {
@@ -119,6 +148,7 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
     resp.set_num_collect_jobs(sw.num_collect);
     resp.set_num_train_jobs(sw.num_train);
     resp.set_num_eval_jobs(sw.num_eval);
+    resp.set_num_import_jobs(sw.num_import);
     resp.set_spec_hash(sw.spec_hash);
     for (const auto& a : sw.axes) resp.add_axes(a);
 
@@ -152,6 +182,11 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
       // Initial state from the dependencies' current states.
       std::string state = "QUEUED";
       std::string message;
+      const bool is_import = job.kind == sweep::JobKind::kImport;
+      if (is_import) {
+        state = "SUCCEEDED";
+        message = "imported dataset " + job.payload.value("artifact", "");
+      }
       for (const auto& dep : job.depends_on) {
         ASSIGN_OR_RETURN(Stmt q,
                          db->Prepare("SELECT state FROM jobs WHERE id=?1"));
@@ -192,6 +227,22 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
                           .Bind(13, now)
                           .Run());
       const bool is_new = db->Changes() > 0;
+      if (is_new && is_import) {
+        const std::string digest = job.payload.value("artifact", "");
+        ASSIGN_OR_RETURN(Stmt t,
+                         db->Prepare("UPDATE jobs SET started_at_ms=?2, "
+                                     "finished_at_ms=?2 WHERE id=?1"));
+        RETURN_IF_ERROR(t.Bind(1, job.id).Bind(2, now).Run());
+        // The output row also keeps the artifact from the GC.
+        ASSIGN_OR_RETURN(
+            Stmt o, db->Prepare("INSERT OR IGNORE INTO job_outputs(job_id, "
+                                "name, digest, size_bytes) VALUES "
+                                "(?1,'dataset',?2,?3)"));
+        RETURN_IF_ERROR(o.Bind(1, job.id)
+                            .Bind(2, digest)
+                            .Bind(3, import_sizes[digest])
+                            .Run());
+      }
       if (is_new) {
         ++new_jobs;
         any_queued |= state == "QUEUED";

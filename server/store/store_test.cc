@@ -606,6 +606,69 @@ TEST_F(StoreTest, GarbageCollectionKeepsBestAndLatest) {
   EXPECT_FALSE(st.exists());
 }
 
+// dataset.import: the artifact must be on the coordinator, or nothing is
+// created; with it, the import job is SUCCEEDED at once, the train job
+// leases the artifact as the task's dataset, and the GC keeps it.
+TEST_F(StoreTest, ImportedDatasetIsAnOutputTheTrainJobLeases) {
+  const std::string digest = ArtifactDigest("imported-dataset");
+  std::string text = kSweep;
+  text.replace(text.find("dataset: {rollouts: 4}"), 22,
+               "dataset: {rollouts: 4, import: {8x8-2p-2f: " + digest + "}}");
+  const sweep::ExpandedSweep sw = Expand(text);
+  ASSERT_EQ(sw.num_import, 1);
+  ASSERT_EQ(sw.num_collect, 1);
+  EXPECT_THAT(store_->Submit(sw, text, "req-imp", false, 100),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("the dataset of task lbf/8x8-2p-2f (" +
+                                 digest + ") is not on the coordinator")));
+  v1::ListJobsRequest all;
+  ASSERT_OK_AND_ASSIGN(auto jobs, store_->ListJobs(all));
+  EXPECT_EQ(jobs.total(), 0);
+  EXPECT_THAT(store_->GetSweep("small"), StatusIs(absl::StatusCode::kNotFound));
+  ASSERT_OK_AND_ASSIGN(auto replay, store_->FindSubmitRequest("req-imp"));
+  EXPECT_FALSE(replay.has_value());
+  // A checkpoint is not a dataset.
+  const std::string ck = Upload("a-checkpoint", "checkpoint");
+  std::string ck_text = text;
+  ck_text.replace(ck_text.find(digest), digest.size(), ck);
+  EXPECT_THAT(store_->Submit(Expand(ck_text), ck_text, "", false, 100),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("is a checkpoint, not a dataset")));
+
+  ASSERT_OK(store_->RecordArtifact(digest, 1234, "dataset", ""));
+  ASSERT_OK_AND_ASSIGN(auto r, store_->Submit(sw, text, "", false, 100));
+  EXPECT_EQ(r.num_import_jobs(), 1);
+  EXPECT_EQ(r.new_jobs(), 4);  // import, collect, train, eval
+  const std::string import_id = sw.jobs[0].id;
+  ASSERT_OK_AND_ASSIGN(auto detail, store_->GetJob(import_id));
+  EXPECT_EQ(detail.job().kind(), v1::IMPORT);
+  EXPECT_EQ(JobStateName(detail.job().state()), "SUCCEEDED");
+  ASSERT_EQ(detail.outputs_size(), 1);
+  EXPECT_EQ(detail.outputs(0).name(), "dataset");
+  EXPECT_EQ(detail.outputs(0).digest(), digest);
+  EXPECT_EQ(detail.outputs(0).size_bytes(), 1234);
+  // Only the other task's collect job is leased; then the train job, whose
+  // lease carries both datasets under their tasks' names.
+  v1::Assignment c = MustClaim("cpu");
+  EXPECT_EQ(c.kind(), v1::COLLECT);
+  ASSERT_OK(Succeed(c, "collected").status());
+  ASSERT_OK_AND_ASSIGN(auto none, store_->Claim(Worker("w2", "cpu")));
+  EXPECT_FALSE(none.has_value());  // the import job is never leased
+  v1::Assignment t = MustClaim("gpu");
+  EXPECT_EQ(t.kind(), v1::TRAIN);
+  std::map<std::string, std::string> inputs;
+  for (const auto& in : t.inputs()) inputs[in.name()] = in.digest();
+  EXPECT_EQ(inputs,
+            (std::map<std::string, std::string>{
+                {"dataset/lbf/8x8-2p-2f", digest},
+                {"dataset/lbf/10x10-3p-3f", ArtifactDigest("collected")}}));
+  now_ += 10;
+  ASSERT_OK_AND_ASSIGN(auto garbage, store_->MarkGarbage(0, nullptr));
+  EXPECT_THAT(garbage, ::testing::Not(::testing::Contains(digest)));
+  ASSERT_OK_AND_ASSIGN(auto st, store_->StatArtifact(digest));
+  EXPECT_TRUE(st.pinned());
+}
+
 TEST_F(StoreTest, OnlineBackupIsAConsistentCopy) {
   SubmitSmall();
   const std::string out = dir_ + "/backup.db";
