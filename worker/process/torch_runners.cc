@@ -87,22 +87,41 @@ absl::StatusOr<train::TrainJobConfig> TrainConfigFromPayload(JobContext& ctx) {
   config.train.device = ctx.device();
   config.train.torch_threads = std::max(1, ctx.threads());
   config.out_dir = ctx.work_dir() + "/train";
-  // Datasets: one input per train task.
+  // Datasets: one input per train task, made by its collect job or, for a
+  // dataset the sweep imports, given by its import job.
+  const std::string env = p.value("env", "");
   for (const auto& d : p.at("datasets")) {
-    const std::string input =
-        d.value("input", "dataset/" + d.value("task", ""));
+    const std::string task = d.value("task", "");
+    const std::string input = d.value("input", "dataset/" + task);
+    const bool imported = d.contains("import_job");
+    const std::string maker =
+        imported ? "import job " + d.value("import_job", "?")
+                 : "collect job " + d.value("collect_job", "?");
     const v1::ArtifactRef* ref = FindInput(ctx.assignment(), input);
     if (ref == nullptr) {
       return absl::FailedPreconditionError(
-          "input '" + input +
-          "' was not given with the lease (its collect job " +
-          d.value("collect_job", "?") + " has no dataset)");
+          "input '" + input + "' was not given with the lease (its " + maker +
+          " has no dataset)");
     }
     auto dir = ctx.FetchDir(*ref);
     if (!dir.ok()) return dir.status();
     config.dataset_dirs.push_back(*dir);
     auto manifest = data::ReadManifest(*dir);
+    if (!manifest.ok() && imported) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "dataset ", ref->digest(), " of ", maker, " (task ", task,
+          ") is not a dataset: ", manifest.status().message()));
+    }
     if (manifest.ok()) {
+      // An imported dataset is checked when it is submitted; a digest
+      // named in the sweep file is checked only here.
+      if (manifest->family != env || manifest->task != task) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "dataset ", ref->digest(), " of ", maker, " holds env '",
+            manifest->family, "' task '", manifest->task,
+            "', but the train job reads it as env '", env, "' task '", task,
+            "'"));
+      }
       config.reference_returns[manifest->task] = manifest->reference.mean;
     }
   }
