@@ -14,7 +14,7 @@ mtmarl_cc_test(NAME ctl_local_cluster_test SRCS local_cluster_test.cc DEPS mtmar
 if(TARGET mtmarl_rpc)
   find_package(CLI11 REQUIRED)
   mtmarl_cc_library(NAME mtmarl_ctl_commands
-    SRCS commands/session.cc commands/sweeps.cc commands/jobs.cc commands/analysis.cc
+    SRCS commands/session.cc commands/sweeps.cc commands/imports.cc commands/jobs.cc commands/analysis.cc
          commands/cluster.cc
     HDRS commands/session.h commands/commands.h
     DEPS mtmarl_ctl_core mtmarl_rpc mtmarl_sweep mtmarl_report mtmarl_coverage mtmarl_envs

@@ -107,7 +107,7 @@ int Main(int argc, char** argv) {
   jobs->add_option("--state", jobs_o.states,
                    "comma list, e.g. failed,lost,running");
   jobs->add_option("--kind", jobs_o.kinds,
-                   "comma list of collect, train, eval");
+                   "comma list of collect, train, eval, import");
   jobs->callback(run([&](Session& s) { return CmdJobs(s, jobs_o); }));
 
   std::string job;

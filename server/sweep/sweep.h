@@ -121,9 +121,6 @@ struct DatasetPlan {
 std::vector<DatasetPlan> PlanDatasets(const ExpandedSweep& sweep,
                                       const TaskCatalog& catalog);
 
-// "sha256:" followed by 64 lowercase hex digits (an artifact digest).
-bool IsArtifactDigest(const std::string& ref);
-
 // One value of a file's `dataset.import`, as written in its text: what
 // `mtctl submit` reads to pack and upload each path and to put the digest in
 // its place before the text is sent (so the coordinator and the stored
@@ -133,6 +130,7 @@ struct DatasetImportRef {
   // "lbf/8x8-2p-2f" (the key, with the file's env when it has no '/');
   // empty for the scalar form (the one train task of every cell).
   std::string task;
+  std::string env;  // the file's `env`
   std::string ref;  // the value: "sha256:<64 hex>" or a path
   bool is_path = false;
   int line = 0, column = 0;  // 1-based, of the value

@@ -185,7 +185,7 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
           imports_ok = false;
           break;
         }
-        if (!IsArtifactDigest(imp.ref)) {
+        if (!IsValidDigest(imp.ref)) {
           import_error(
               imp.loc,
               "dataset.import" + (imp.task.empty() ? "" : "." + imp.task) +

@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "common/sha256.h"
 #include "server/sweep/sweep.h"
 #include "server/sweep/sweep_parser.h"
 #include "yaml-cpp/yaml.h"
@@ -12,13 +13,6 @@
 // reading of the key, and the text-level view `mtctl submit` uses to replace
 // each path by the digest of the dataset it uploaded.
 namespace mtmarl::sweep {
-
-bool IsArtifactDigest(const std::string& ref) {
-  if (ref.size() != 7 + 64 || ref.compare(0, 7, "sha256:") != 0) return false;
-  return std::all_of(ref.begin() + 7, ref.end(), [](char c) {
-    return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f');
-  });
-}
 
 namespace internal {
 
@@ -33,7 +27,7 @@ void SweepParser::ParseDatasetImport(const YAML::Node& node) {
       return false;
     }
     const std::string& r = v.Scalar();
-    if (r.rfind("sha256:", 0) == 0 && !IsArtifactDigest(r)) {
+    if (r.rfind("sha256:", 0) == 0 && !IsValidDigest(r)) {
       Error(v, what + ": '" + r +
                    "' is not an artifact digest (sha256: and 64 lowercase "
                    "hex digits)");
@@ -142,6 +136,7 @@ absl::StatusOr<std::vector<DatasetImportRef>> FindDatasetImports(
   for (const auto& [task, node] : values) {
     DatasetImportRef r;
     r.task = task;
+    r.env = env;
     r.ref = node.Scalar();
     r.is_path = r.ref.rfind("sha256:", 0) != 0;
     const internal::Loc loc = internal::LocOf(node);

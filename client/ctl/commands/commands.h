@@ -40,6 +40,42 @@ struct SubmitOptions {
 };
 absl::Status CmdSubmit(Session& session, const SubmitOptions& options);
 
+// One dataset a sweep file imports (`dataset.import`; docs/sweep-file.md,
+// 'Imported datasets'), as `mtctl submit` handled it.
+struct ImportedDataset {
+  std::string task;  // "lbf/8x8-2p-2f"; empty for the scalar form until
+                     // MatchImportsToCells
+  std::string digest;
+  int64_t size_bytes = 0;     // of the packed tar (paths only)
+  std::string source;         // the directory; empty for a digest in the file
+  std::string manifest_task;  // the task its manifest names (paths only)
+  bool uploaded = false;
+};
+// A path of `dataset.import` relative to the sweep file's directory.
+std::string ResolveImportPath(const std::string& path,
+                              const std::string& sweep_file);
+// Checks that `dir` holds a dataset (manifest.json) of `env` and, when
+// `task` is not empty, of `task`; returns the manifest's task. Errors start
+// with `where` and name the path and what differs.
+absl::StatusOr<std::string> CheckImportDir(const std::string& dir,
+                                           const std::string& env,
+                                           const std::string& task,
+                                           const std::string& where);
+// For every path in `*text`'s dataset.import: checks it, packs it
+// (PackDir, the worker's tar), computes the digest and, unless `dry_run`,
+// uploads it (kind "dataset"); then replaces each path in `*text` with its
+// digest. Digests in the file are listed as they are.
+absl::StatusOr<std::vector<ImportedDataset>> PrepareImports(
+    Session& session, const std::string& file, bool dry_run, std::string* text);
+// One row per imported (task, digest) of the local expansion of `text`;
+// FAILED_PRECONDITION when a dataset of the scalar form is used for a task
+// its manifest does not name. Left as it is when the text does not expand
+// (the coordinator reports why).
+absl::Status MatchImportsToCells(const std::string& text,
+                                 const std::string& file,
+                                 std::vector<ImportedDataset>* imports);
+Table ImportsTable(const std::vector<ImportedDataset>& imports);
+
 struct StatusOptions {
   std::string sweep;  // empty: every sweep
   bool watch = false;
@@ -51,7 +87,7 @@ absl::Status CmdStatus(Session& session, const StatusOptions& options);
 struct JobsOptions {
   std::string sweep;
   std::string states;  // comma list, "lost" included
-  std::string kinds;   // comma list of collect, train, eval
+  std::string kinds;   // comma list of collect, train, eval, import
 };
 absl::Status CmdJobs(Session& session, const JobsOptions& options);
 

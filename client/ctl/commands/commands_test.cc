@@ -8,7 +8,9 @@
 #include <sstream>
 #include <string>
 
+#include "common/dir_archive.h"
 #include "common/file_util.h"
+#include "common/sha256.h"
 #include "common/status_matchers.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -233,6 +235,90 @@ TEST_F(CommandsTest, SubmitResponseTablesAndSummary) {
   EXPECT_EQ(err_.str(),
             "dry run of sweep s-1 (quick): 3 cells; jobs: 1 collect, 2 train, "
             "2 eval (nothing created)\n(2 of 3 cells listed)\n");
+}
+
+// dataset.import in mtctl submit: the directory is checked against the
+// sweep, packed like the worker packs, and its path replaced by the digest;
+// a dry run uploads nothing (this session has no coordinator at all).
+TEST_F(CommandsTest, ImportedDatasetPathsAreCheckedPackedAndReplaced) {
+  const std::string ds = home_ + "/ds";
+  ASSERT_OK(MakeDirs(ds + "/observations"));
+  ASSERT_OK(WriteFileAtomic(ds + "/observations/0.0.0", "chunk"));
+  ASSERT_OK(WriteFileAtomic(
+      ds + "/manifest.json",
+      R"({"format": "mtmarl-dataset", "family": "lbf", "task": "lbf/8x8-2p-2f"})"));
+  const std::string head =
+      "name: imp\nenv: lbf\nalgorithms: bc\ntrain_tasks: [8x8-2p-2f]\n";
+  // Relative to the sweep file's directory.
+  EXPECT_EQ(ResolveImportPath("ds", home_ + "/s.yaml"), home_ + "/ds");
+  EXPECT_EQ(ResolveImportPath("/abs", home_ + "/s.yaml"), "/abs");
+  EXPECT_EQ(ResolveImportPath("ds", "s.yaml"), "ds");
+
+  Session session = MakeSession();
+  std::string text = head + "dataset: {import: {8x8-2p-2f: ds}}\n";
+  ASSERT_OK_AND_ASSIGN(auto imports, PrepareImports(session, home_ + "/s.yaml",
+                                                    /*dry_run=*/true, &text));
+  ASSERT_EQ(imports.size(), 1u);
+  EXPECT_FALSE(imports[0].uploaded);
+  EXPECT_EQ(imports[0].source, ds);
+  EXPECT_EQ(imports[0].task, "lbf/8x8-2p-2f");
+  ASSERT_OK(PackDir(ds, home_ + "/want.tar"));
+  int64_t size = 0;
+  ASSERT_OK_AND_ASSIGN(std::string want,
+                       FileArtifactDigest(home_ + "/want.tar", &size));
+  EXPECT_EQ(imports[0].digest, want);
+  EXPECT_EQ(imports[0].size_bytes, size);
+  EXPECT_EQ(text, head + "dataset: {import: {8x8-2p-2f: \"" + want + "\"}}\n");
+  ASSERT_OK(MatchImportsToCells(text, "s.yaml", &imports));
+  ASSERT_EQ(imports.size(), 1u);
+  const Table t = ImportsTable(imports);
+  EXPECT_EQ(t.rows[0][t.ColumnIndex("digest")], want);
+  EXPECT_EQ(t.rows[0][t.ColumnIndex("source")], ds);
+
+  // What differs is named, with the key's line and column.
+  auto refused = [&](const std::string& dataset_line) {
+    std::string t = head + dataset_line + "\n";
+    return PrepareImports(session, home_ + "/s.yaml", true, &t).status();
+  };
+  EXPECT_THAT(
+      refused("dataset: {import: {10x10-3p-3f: ds}}"),
+      StatusIs(absl::StatusCode::kFailedPrecondition,
+               HasSubstr("s.yaml:5:33: dataset.import.lbf/10x10-3p-3f: '" + ds +
+                         "' holds a dataset of task lbf/8x8-2p-2f, "
+                         "not of lbf/10x10-3p-3f")));
+  EXPECT_THAT(refused("dataset: {import: {8x8-2p-2f: nowhere}}"),
+              StatusIs(absl::StatusCode::kNotFound,
+                       HasSubstr("nowhere' is not a dataset directory")));
+  EXPECT_THAT(refused("dataset: {import: {8x8-2p-2f: ds/observations}}"),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("has no manifest.json")));
+  std::string rware = head + "dataset: {import: ds}\n";
+  rware.replace(rware.find("env: lbf"), 8, "env: rware");
+  EXPECT_THAT(PrepareImports(session, home_ + "/s.yaml", true, &rware),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("holds a dataset of env 'lbf' (task "
+                                 "lbf/8x8-2p-2f), but the sweep's env is "
+                                 "'rware'")));
+  // The scalar form names no task: the cells' task must be the manifest's.
+  std::string scalar =
+      "name: imp\nenv: lbf\nalgorithms: bc\n"
+      "train_tasks: [10x10-3p-3f]\ndataset: {import: ds}\n";
+  ASSERT_OK_AND_ASSIGN(
+      imports, PrepareImports(session, home_ + "/s.yaml", true, &scalar));
+  EXPECT_THAT(MatchImportsToCells(scalar, "s.yaml", &imports),
+              StatusIs(absl::StatusCode::kFailedPrecondition,
+                       HasSubstr("holds a dataset of task lbf/8x8-2p-2f, but "
+                                 "a cell trains on lbf/10x10-3p-3f with it")));
+  EXPECT_EQ(out_.str(), "");
+  // The summary counts import jobs when there are any.
+  v1::SubmitResponse resp;
+  resp.set_sweep_id("s-1");
+  resp.set_name("imp");
+  resp.set_num_import_jobs(1);
+  resp.set_num_train_jobs(1);
+  Session csv = MakeSession("csv");
+  PrintSubmitResponse(csv, resp, /*dry_run=*/true);
+  EXPECT_THAT(err_.str(), HasSubstr("jobs: 1 import, 0 collect, 1 train"));
 }
 
 TEST_F(CommandsTest, JoinEvalRowsMergesMetricsOfOneJobAndTask) {

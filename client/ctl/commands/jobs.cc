@@ -102,7 +102,7 @@ absl::StatusOr<std::vector<v1::JobKind>> ParseKinds(const std::string& list) {
         k == v1::JOB_KIND_UNSPECIFIED) {
       return absl::InvalidArgumentError("--kind: unknown kind '" +
                                         std::string(part) +
-                                        "' (collect, train, eval)");
+                                        "' (collect, train, eval, import)");
     }
     out.push_back(k);
   }

@@ -118,7 +118,8 @@ std::string Bar(double fraction, int width) {
 }
 
 bool LooksLikeJobId(const std::string& id) {
-  return id.size() > 2 && (id[0] == 'c' || id[0] == 't' || id[0] == 'e') &&
+  return id.size() > 2 &&
+         (id[0] == 'c' || id[0] == 't' || id[0] == 'e' || id[0] == 'i') &&
          id[1] == '-';
 }
 

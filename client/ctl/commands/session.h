@@ -89,7 +89,7 @@ class Session {
 // ---------------------------------------------------------------- helpers
 
 std::string StateName(v1::JobState state);
-// "collect", "train", "eval".
+// "collect", "train", "eval", "import".
 std::string KindName(v1::JobKind kind);
 // SUCCEEDED, FAILED, CANCELLED, UPSTREAM_FAILED.
 bool IsTerminal(v1::JobState state);
@@ -102,7 +102,7 @@ std::string AxesText(const std::string& axes_json);
 std::string FormatDuration(double seconds);
 // "[####......]" of `width` cells for a fraction in [0, 1].
 std::string Bar(double fraction, int width);
-// "c-…", "t-…", "e-…": a job id rather than a sweep id or name.
+// "c-…", "i-…", "t-…", "e-…": a job id rather than a sweep id or name.
 bool LooksLikeJobId(const std::string& id);
 // Milliseconds since the epoch.
 int64_t NowMs();

@@ -150,7 +150,7 @@ std::map<std::string, KindProgress> ProgressByKind(
 std::vector<std::string> ProgressLines(
     const std::map<std::string, KindProgress>& p, double eta_s) {
   std::vector<std::string> lines;
-  for (const char* kind : {"collect", "train", "eval"}) {
+  for (const char* kind : {"import", "collect", "train", "eval"}) {
     auto it = p.find(kind);
     if (it == p.end()) continue;
     const KindProgress& k = it->second;
@@ -166,10 +166,13 @@ std::vector<std::string> ProgressLines(
 void PrintSubmitResponse(Session& session, const v1::SubmitResponse& resp,
                          bool dry_run) {
   session.err() << fmt::format(
-      "{} {} ({}): {} cells; jobs: {} collect, {} train, {} eval{}\n",
+      "{} {} ({}): {} cells; jobs: {}{} collect, {} train, {} eval{}\n",
       dry_run ? "dry run of sweep" : "sweep", resp.sweep_id(), resp.name(),
-      resp.num_cells(), resp.num_collect_jobs(), resp.num_train_jobs(),
-      resp.num_eval_jobs(),
+      resp.num_cells(),
+      resp.num_import_jobs() > 0
+          ? fmt::format("{} import, ", resp.num_import_jobs())
+          : "",
+      resp.num_collect_jobs(), resp.num_train_jobs(), resp.num_eval_jobs(),
       dry_run
           ? " (nothing created)"
           : fmt::format("; new: {} cells, {} jobs{}", resp.new_cells(),
@@ -225,6 +228,18 @@ absl::Status CmdSubmit(Session& session, const SubmitOptions& o) {
     if (!scaled.ok()) return scaled.status();
     *text = *std::move(scaled);
   }
+  // dataset.import: directories are checked, packed and (unless a dry run)
+  // uploaded; the text sent names their digests.
+  ASSIGN_OR_RETURN(std::vector<ImportedDataset> imports,
+                   PrepareImports(session, o.file, o.dry_run, &*text));
+  if (!imports.empty()) {
+    RETURN_IF_ERROR(MatchImportsToCells(*text, o.file, &imports));
+  }
+  for (const ImportedDataset& d : imports) {
+    if (!d.uploaded) continue;
+    session.err() << fmt::format("dataset.import: {} from {}: {} ({} bytes)\n",
+                                 d.task, d.source, d.digest, d.size_bytes);
+  }
   v1::SubmitRequest req;
   req.set_spec_yaml(*text);
   req.set_file_name(o.file);
@@ -235,10 +250,28 @@ absl::Status CmdSubmit(Session& session, const SubmitOptions& o) {
   RETURN_IF_ERROR(session.Call(&v1::Coordinator::Stub::Submit, req, &resp,
                                "submit", rpc::kSubmitDeadlineS));
   if (session.Json()) {
-    session.out() << ProtoJson(resp) << "\n";
+    if (imports.empty()) {
+      session.out() << ProtoJson(resp) << "\n";
+    } else {
+      json j = json::parse(ProtoJson(resp));
+      for (const ImportedDataset& d : imports) {
+        j["imported_datasets"].push_back({{"task", d.task},
+                                          {"digest", d.digest},
+                                          {"size_bytes", d.size_bytes},
+                                          {"source", d.source},
+                                          {"uploaded", d.uploaded}});
+      }
+      session.out() << j.dump(2) << "\n";
+    }
   } else {
     PrintSubmitResponse(session, resp, o.dry_run);
     if (o.dry_run) PrintDatasetPlan(session, *text, o.file);
+    if (o.dry_run && !imports.empty()) {
+      session.out() << "\n";
+      session.Print(ImportsTable(imports));
+      session.err() << "imported datasets: digests computed here; nothing "
+                       "was uploaded\n";
+    }
   }
   if (!o.wait || o.dry_run) return absl::OkStatus();
   auto jobs = WaitForSweep(session, resp.sweep_id(), true);
@@ -340,7 +373,7 @@ absl::Status CmdStatus(Session& session, const StatusOptions& o) {
       t.columns.push_back(absl::AsciiStrToLower(StateName(st)));
     std::map<std::string, std::map<v1::JobState, int>> counts;
     for (const auto& j : *jobs) ++counts[KindName(j.kind())][j.state()];
-    for (const char* kind : {"collect", "train", "eval"}) {
+    for (const char* kind : {"import", "collect", "train", "eval"}) {
       if (!counts.count(kind)) continue;
       std::vector<json> row = {kind};
       for (auto st : states) row.push_back(counts[kind][st]);
