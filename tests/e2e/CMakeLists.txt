@@ -1,6 +1,7 @@
 # tests/e2e: real processes (mtctl, mtcoord, mtworker), real sockets on
 # 127.0.0.1, real SQLite. Registered only when the programs are built; the
-# pipeline suite also needs an mtworker that runs train and eval jobs.
+# pipeline and import suites also need an mtworker that runs train and eval
+# jobs (the import suite also mtdata).
 if(TARGET mtctl AND TARGET mtcoord AND TARGET mtworker)
   mtmarl_cc_library(NAME mtmarl_e2e_util SRCS e2e_util.cc HDRS e2e_util.h
     DEPS mtmarl_common nlohmann_json::nlohmann_json)
@@ -15,5 +16,10 @@ if(TARGET mtctl AND TARGET mtcoord AND TARGET mtworker)
     mtmarl_cc_test(NAME e2e_pipeline_test SRCS pipeline_e2e_test.cc
       DEPS mtmarl_e2e_util mtmarl_ctl_core LABELS integration TIMEOUT 600
       NEEDS mtctl mtcoord mtworker)
+    if(TARGET mtdata)
+      mtmarl_cc_test(NAME e2e_import_test SRCS import_e2e_test.cc
+        DEPS mtmarl_e2e_util mtmarl_common LABELS integration TIMEOUT 300
+        NEEDS mtctl mtcoord mtworker mtdata)
+    endif()
   endif()
 endif()
