@@ -101,11 +101,13 @@ void PrintDatasetPlan(Session& session, const std::string& text,
   if (!catalog.ok()) return;
   auto expanded = sweep::ParseAndExpandSweep(text, file, **catalog);
   if (!expanded.ok()) return;
+  const std::vector<sweep::DatasetPlan> plans =
+      sweep::PlanDatasets(*expanded, **catalog);
+  if (plans.empty()) return;  // every dataset is imported
   Table t;
   t.columns = {"dataset",       "rollouts", "episodes/rollout",
                "steps/rollout", "episodes", "transitions (est.)"};
-  for (const sweep::DatasetPlan& d :
-       sweep::PlanDatasets(*expanded, **catalog)) {
+  for (const sweep::DatasetPlan& d : plans) {
     t.AddRow({d.task, d.rollouts, d.episodes_per_rollout,
               d.steps_per_rollout > 0 ? json(d.steps_per_rollout) : json("-"),
               d.episodes > 0 ? json(d.episodes)
