@@ -76,8 +76,8 @@ absl::StatusOr<v1::SubmitResponse> Store::Submit(const sweep::ExpandedSweep& sw,
       if (!row) {
         return absl::FailedPreconditionError(absl::StrCat(
             "dataset.import: the dataset of task ", task, " (", digest,
-            ") is not on the coordinator; give the dataset directory's path "
-            "in dataset.import (mtctl submit uploads it) or upload it first; "
+            ") is not on the coordinator; give the dataset directory's path in "
+            "dataset.import instead (mtctl submit uploads it); "
             "nothing was created"));
       }
       if (a.Text(1) != "dataset") {
