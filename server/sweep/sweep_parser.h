@@ -57,6 +57,8 @@ class SweepParser {
   // Without a `test_tasks` key, the default test split of a sweep whose
   // tasks are an observation variant (LBF "-grid") is that variant's twins.
   void DefaultTestTasksToVariant(const YAML::Node& root);
+  // `dataset.import` (sweep_import.cc).
+  void ParseDatasetImport(const YAML::Node& node);
   std::string ResolveTask(const YAML::Node& node, const std::string& what);
   void ParseGrid(const YAML::Node& node);
   void ParseZip(const YAML::Node& node);
