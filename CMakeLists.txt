@@ -43,6 +43,17 @@ option(MTMARL_FUZZ "Build only the libFuzzer targets (clang; tests/reliability/f
 option(MTMARL_TRAINING_CORE_ONLY
        "Build only envs, datasets and the training core (for GPU machines without gRPC)" OFF)
 
+option(MTMARL_UNITY_BUILD
+       "Compile each target's sources as one translation unit per batch (faster cold builds)" ON)
+if(MTMARL_UNITY_BUILD AND NOT MTMARL_FUZZ)
+  # A library's sources share most of their headers and template
+  # instantiations; compiling them together cuts the cold build's CPU time
+  # (docs/architecture.md, 'Build'). Sources stay valid on their own: the
+  # OFF build is the check.
+  set(CMAKE_UNITY_BUILD ON)
+  set(CMAKE_UNITY_BUILD_BATCH_SIZE 16)
+endif()
+
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")

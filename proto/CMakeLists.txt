@@ -30,6 +30,8 @@ endforeach()
 add_library(mtmarl_proto STATIC ${PROTO_SRCS} ${PROTO_HDRS})
 target_include_directories(mtmarl_proto PUBLIC ${GEN_DIR})
 target_compile_options(mtmarl_proto PRIVATE -w)
+# protoc output defines file-level statics with the same names: one TU each.
+set_target_properties(mtmarl_proto PROPERTIES UNITY_BUILD OFF)
 target_link_libraries(mtmarl_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 # What every gRPC server binary links: health checking and reflection.

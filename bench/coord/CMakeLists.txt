@@ -26,6 +26,7 @@ add_library(coord_bench_ping STATIC
   ${PING_GEN}/ping.pb.cc ${PING_GEN}/ping.grpc.pb.cc)
 target_include_directories(coord_bench_ping PUBLIC ${PING_GEN})
 target_compile_options(coord_bench_ping PRIVATE -w)
+set_target_properties(coord_bench_ping PROPERTIES UNITY_BUILD OFF)  # protoc output
 target_link_libraries(coord_bench_ping PUBLIC protobuf::libprotobuf gRPC::grpc++)
 
 mtmarl_cc_binary(NAME coord_bench SRCS coord_bench.cc

@@ -19,8 +19,6 @@ namespace {
 
 using nlohmann::json;
 
-constexpr int kDr[kLbfNumActions] = {0, -1, 1, 0, 0, 0};
-constexpr int kDc[kLbfNumActions] = {0, 0, 0, -1, 1, 0};
 constexpr int kMaxSide = 1024;
 constexpr int kMaxEntities = 4096;
 constexpr int kMaxLevel = 1 << 20;
@@ -355,8 +353,8 @@ void LbfEnv::Step(absl::Span<const int32_t> actions, absl::Span<float> rewards,
         LbfAgent& a = agents_[i];
         occ_[Idx(a.row, a.col)] = 0;
         occ_[t] = 1;
-        a.row += kDr[actions[i]];
-        a.col += kDc[actions[i]];
+        a.row += kLbfActionRowDelta[actions[i]];
+        a.col += kLbfActionColDelta[actions[i]];
       }
     }
     for (int i = 0; i < p; ++i) claim_[target_[i]] = 0;

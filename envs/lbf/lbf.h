@@ -76,6 +76,9 @@ enum LbfAction : int32_t {
   kLoad = 5
 };
 inline constexpr int kLbfNumActions = 6;
+// Row and column change of each action (NOOP and LOAD stay in place).
+inline constexpr int kLbfActionRowDelta[kLbfNumActions] = {0, -1, 1, 0, 0, 0};
+inline constexpr int kLbfActionColDelta[kLbfNumActions] = {0, 0, 0, -1, 1, 0};
 
 struct LbfAgent {
   int row = 0, col = 0;

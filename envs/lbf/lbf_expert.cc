@@ -12,8 +12,6 @@ namespace mtmarl::envs::lbf {
 namespace {
 
 constexpr int kInf = INT_MAX / 4;
-constexpr int kDr[5] = {0, -1, 1, 0, 0};
-constexpr int kDc[5] = {0, 0, 0, -1, 1};
 
 struct Coalition {
   int food = -1;
@@ -123,7 +121,8 @@ class LbfExpert : public Policy {
         act = SideStep(g, cur, m, rng, /*avoid_reserved=*/true);
       }
       if (act >= kUp && act <= kRight) {
-        targeted_[cur + kDr[act] * g + kDc[act]] = 1;
+        targeted_[cur + kLbfActionRowDelta[act] * g + kLbfActionColDelta[act]] =
+            1;
       }
       actions[i] = act;
     }
@@ -139,7 +138,8 @@ class LbfExpert : public Policy {
       const int u = queue_[head++];
       const int r = u / g, c = u % g;
       for (int d = 1; d <= 4; ++d) {
-        const int nr = r + kDr[d], nc = c + kDc[d];
+        const int nr = r + kLbfActionRowDelta[d],
+                  nc = c + kLbfActionColDelta[d];
         if (nr < 0 || nc < 0 || nr >= g || nc >= g) continue;
         const int v = nr * g + nc;
         if (blocked_[v] || dist[v] != kInf) continue;
@@ -174,7 +174,8 @@ class LbfExpert : public Policy {
         std::vector<int> cells;
         const int fr = foods[f].row, fc = foods[f].col;
         for (int d = 1; d <= 4; ++d) {
-          const int r = fr + kDr[d], cc = fc + kDc[d];
+          const int r = fr + kLbfActionRowDelta[d],
+                    cc = fc + kLbfActionColDelta[d];
           if (r < 0 || cc < 0 || r >= g || cc >= g) continue;
           const int v = r * g + cc;
           if (!blocked_[v] && !taken[v]) cells.push_back(v);
@@ -259,7 +260,7 @@ class LbfExpert : public Policy {
     int options[4], n = 0;
     for (int d = 1; d <= 4; ++d) {
       if (!m[d]) continue;
-      const int v = cur + kDr[d] * g + kDc[d];
+      const int v = cur + kLbfActionRowDelta[d] * g + kLbfActionColDelta[d];
       if (targeted_[v]) continue;
       if (scratch_[v] < here) options[n++] = d;
     }
@@ -272,7 +273,7 @@ class LbfExpert : public Policy {
     int options[4], n = 0;
     for (int d = 1; d <= 4; ++d) {
       if (!m[d]) continue;
-      const int v = cur + kDr[d] * g + kDc[d];
+      const int v = cur + kLbfActionRowDelta[d] * g + kLbfActionColDelta[d];
       if (targeted_[v] || (avoid_reserved && reserved_[v])) continue;
       options[n++] = d;
     }
