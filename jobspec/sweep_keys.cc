@@ -46,7 +46,9 @@ const std::vector<KeySpec>& JobSweepKeys(const std::string& section) {
         {"value_temp", V::kNumber, a.value_temp, 0, {}, false, true},
         {"policy_temp", V::kNumber, a.policy_temp, 0, {}, false, true},
         {"critic_coef", V::kNumber, a.critic_coef, 0},
-        {"cql_alpha", V::kNumber, a.cql_alpha, 0}}},
+        {"cql_alpha", V::kNumber, a.cql_alpha, 0},
+        // No default, so files without it keep their job ids.
+        {"execution", V::kString, nullptr, 0, {"auto", "packed", "padded"}}}},
       {"ablations",
        {{"hl_gauss", V::kBool, ab.hl_gauss},
         {"shuffle_agents", V::kBool, ab.shuffle_agents},

@@ -48,26 +48,35 @@ const std::vector<std::string>& TrainConfigKeys() {
                                                 "log_every",
                                                 "seed",
                                                 "device",
-                                                "torch_threads"};
+                                                "torch_threads",
+                                                "execution"};
   return keys;
 }
 
+bool UsesPackedExecution(const TrainConfig& train, bool zero_token_after_pad) {
+  if (train.execution == "padded") return false;
+  return !zero_token_after_pad;
+}
+
 nlohmann::json TrainConfigToJson(const TrainConfig& c) {
-  return json{{"updates", c.updates},
-              {"lr", c.lr},
-              {"adam_beta1", c.adam_beta1},
-              {"adam_beta2", c.adam_beta2},
-              {"adam_eps", c.adam_eps},
-              {"max_grad_norm", c.max_grad_norm},
-              {"batch_size", c.batch_size},
-              {"seq_len", c.seq_len},
-              {"eval_every", c.eval_every},
-              {"eval_episodes", c.eval_episodes},
-              {"checkpoint_every", c.checkpoint_every},
-              {"log_every", c.log_every},
-              {"seed", c.seed},
-              {"device", c.device},
-              {"torch_threads", c.torch_threads}};
+  json j{{"updates", c.updates},
+         {"lr", c.lr},
+         {"adam_beta1", c.adam_beta1},
+         {"adam_beta2", c.adam_beta2},
+         {"adam_eps", c.adam_eps},
+         {"max_grad_norm", c.max_grad_norm},
+         {"batch_size", c.batch_size},
+         {"seq_len", c.seq_len},
+         {"eval_every", c.eval_every},
+         {"eval_episodes", c.eval_episodes},
+         {"checkpoint_every", c.checkpoint_every},
+         {"log_every", c.log_every},
+         {"seed", c.seed},
+         {"device", c.device},
+         {"torch_threads", c.torch_threads}};
+  // Only when set: the default adds nothing to payloads and checkpoints.
+  if (c.execution != "auto") j["execution"] = c.execution;
+  return j;
 }
 
 absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
@@ -94,6 +103,7 @@ absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
     read("seed", &c.seed);
     read("device", &c.device);
     read("torch_threads", &c.torch_threads);
+    read("execution", &c.execution);
   } catch (const json::exception& e) {
     return KeyError(at, absl::StrCat("wrong value type: ", e.what()));
   }
@@ -117,6 +127,12 @@ absl::StatusOr<TrainConfig> TrainConfigFromJson(const nlohmann::json& j) {
   }
   if (c.torch_threads < 0) {
     return KeyError("train.torch_threads", "must be >= 0 (0 = default)");
+  }
+  if (c.execution != "auto" && c.execution != "packed" &&
+      c.execution != "padded") {
+    return KeyError(
+        "train.execution",
+        absl::StrCat("'", c.execution, "' must be auto, packed or padded"));
   }
   if (c.device != "auto" && c.device != "cpu" &&
       c.device.rfind("cuda", 0) != 0) {
@@ -258,6 +274,12 @@ absl::StatusOr<TrainJobConfig> TrainJobConfigFromJson(const nlohmann::json& j,
   }
   RETURN_IF_ERROR(model::ValidateModelSettings(c.model));
   RETURN_IF_ERROR(ApplyAblations(j.value("ablations", json::object()), c));
+  if (c.train.execution == "packed" && c.model.zero_token_after_pad) {
+    // Packing drops the pads that this ablation makes visible.
+    return KeyError("train.execution",
+                    "packed contradicts ablations.zero_token_after_pad (pads "
+                    "change the loss there); use padded or auto");
+  }
   if (c.out_dir.empty() && !for_submit) {
     return KeyError("out_dir", "missing (where checkpoints go)");
   }

@@ -60,7 +60,21 @@ struct TrainConfig {
   uint64_t seed = 0;                // model init, permutations, eval seeds
   std::string device = "auto";      // auto | cpu | cuda | cuda:K
   int torch_threads = 0;            // intra-op threads; 0 = LibTorch default
+  // How an update runs the network (docs/models.md, 'Training'): "packed"
+  // runs each task's sequences at its own agent count (no pad token is
+  // computed), "padded" runs the whole batch at N_max with pads masked;
+  // "auto" (default) = packed unless the job makes pads visible
+  // (ablations.zero_token_after_pad), then padded. Both give the same
+  // losses and gradients up to float summation order. Written to JSON only
+  // when not "auto", so existing payloads, job ids and checkpoints keep
+  // their bytes.
+  std::string execution = "auto";
 };
+
+// Whether an update runs packed: execution "packed", or "auto" without
+// zero_token_after_pad. (TrainJobConfigFromJson rejects "packed" together
+// with zero_token_after_pad.)
+bool UsesPackedExecution(const TrainConfig& train, bool zero_token_after_pad);
 
 // JSON keys are the field names. TrainConfigFromJson rejects unknown keys
 // (jobspec::KeyError "train.<key>").

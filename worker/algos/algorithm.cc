@@ -1,6 +1,7 @@
 #include "worker/algos/algorithm.h"
 
 #include <algorithm>
+#include <map>
 #include <numeric>
 
 #include "absl/strings/str_cat.h"
@@ -148,6 +149,66 @@ void PermuteAgents(PermutationMode mode, Rng& rng, LossBatch* batch) {
   apply([&](const torch::Tensor& x) { return GatherAgents(x, index); });
 }
 
+std::vector<LossBatch> PackByTask(const LossBatch& batch) {
+  const int64_t b = batch.obs.size(0), n = batch.obs.size(2);
+  auto used = (batch.agent_mask.amax(1) > 0).to(torch::kCPU).contiguous();
+  auto task = batch.task_onehot.argmax(1).to(torch::kCPU).contiguous();
+  const bool* u = used.data_ptr<bool>();
+  const int64_t* k = task.data_ptr<int64_t>();
+  const int64_t num_tasks = batch.task_onehot.size(1);
+  std::vector<std::vector<bool>> slots(num_tasks, std::vector<bool>(n));
+  std::vector<bool> present(num_tasks);
+  for (int64_t s = 0; s < b; ++s) {
+    present[k[s]] = true;
+    for (int64_t i = 0; i < n; ++i) {
+      if (u[s * n + i]) slots[k[s]][i] = true;
+    }
+  }
+  // Tasks with the same slot set run as one part (fewer, larger passes).
+  std::map<std::vector<bool>, std::vector<bool>> tasks_of;  // slots -> tasks
+  for (int64_t t = 0; t < num_tasks; ++t) {
+    if (!present[t]) continue;
+    auto& tasks = tasks_of[slots[t]];
+    tasks.resize(num_tasks);
+    tasks[t] = true;
+  }
+  if (tasks_of.size() == 1 && std::find(slots[k[0]].begin(), slots[k[0]].end(),
+                                        false) == slots[k[0]].end()) {
+    return {batch};  // one part at full width: nothing to drop
+  }
+  const auto device = batch.obs.device();
+  std::vector<LossBatch> parts;
+  for (const auto& [slot_set, tasks] : tasks_of) {
+    std::vector<int64_t> rows, cols;
+    for (int64_t s = 0; s < b; ++s) {
+      if (tasks[k[s]]) rows.push_back(s);
+    }
+    for (int64_t i = 0; i < n; ++i) {
+      if (slot_set[i]) cols.push_back(i);
+    }
+    // A task without any real agent keeps one (pad) slot: its terms count
+    // nothing, as in the padded batch, and its tensors stay well-formed.
+    if (cols.empty()) cols.push_back(0);
+    auto r = torch::tensor(rows, torch::kInt64).to(device);
+    auto c = torch::tensor(cols, torch::kInt64).to(device);
+    auto agents = [&](const torch::Tensor& x) {
+      return x.index_select(0, r).index_select(2, c);
+    };
+    LossBatch p;
+    p.obs = agents(batch.obs);
+    p.actions = agents(batch.actions);
+    p.legal = agents(batch.legal);
+    p.rewards = agents(batch.rewards);
+    p.agent_mask = agents(batch.agent_mask);
+    p.terminated = batch.terminated.index_select(0, r);
+    p.truncated = batch.truncated.index_select(0, r);
+    p.resets = batch.resets.index_select(0, r);
+    p.task_onehot = batch.task_onehot.index_select(0, r);
+    parts.push_back(std::move(p));
+  }
+  return parts;
+}
+
 absl::StatusOr<std::unique_ptr<Algorithm>> MakeAlgorithm(
     const AlgoConfig& config, const model::ModelConfig& model) {
   const bool has_q = model.q_head != model::QHeadKind::kNone;
@@ -172,20 +233,53 @@ absl::StatusOr<std::unique_ptr<Algorithm>> MakeAlgorithm(
 }
 
 torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m) {
-  return (x * m).sum() / m.sum().clamp_min(1.0);
+  return MaskedMean(std::vector<torch::Tensor>{x},
+                    std::vector<torch::Tensor>{m});
+}
+
+torch::Tensor MaskedMean(const std::vector<torch::Tensor>& x,
+                         const std::vector<torch::Tensor>& m) {
+  torch::Tensor sum, n;
+  for (size_t p = 0; p < x.size(); ++p) {
+    auto s = (x[p] * m[p]).sum();
+    auto c = m[p].sum();
+    sum = p == 0 ? s : sum + s;
+    n = p == 0 ? c : n + c;
+  }
+  return sum / n.clamp_min(1.0);
 }
 
 torch::Tensor TaskMaskedMean(const torch::Tensor& x, const torch::Tensor& m,
                              const torch::Tensor& groups) {
-  const int64_t b = x.size(0);
-  auto g = groups.to(x.dtype());
-  auto per_seq_sum = (x * m).reshape({b, -1}).sum(1);  // [B]
-  auto per_seq_n = m.to(x.dtype()).reshape({b, -1}).sum(1);
-  auto task_sum = torch::matmul(per_seq_sum, g);  // [K]
-  auto task_n = torch::matmul(per_seq_n, g);
-  auto present = (task_n > 0).to(x.dtype());
+  return TaskMaskedMean(std::vector<torch::Tensor>{x},
+                        std::vector<torch::Tensor>{m},
+                        std::vector<torch::Tensor>{groups});
+}
+
+torch::Tensor TaskMaskedMean(const std::vector<torch::Tensor>& x,
+                             const std::vector<torch::Tensor>& m,
+                             const std::vector<torch::Tensor>& groups) {
+  torch::Tensor task_sum, task_n;  // [K]
+  for (size_t p = 0; p < x.size(); ++p) {
+    const int64_t b = x[p].size(0);
+    auto g = groups[p].to(x[p].dtype());
+    auto per_seq_sum = (x[p] * m[p]).reshape({b, -1}).sum(1);  // [B_p]
+    auto per_seq_n = m[p].to(x[p].dtype()).reshape({b, -1}).sum(1);
+    auto s = torch::matmul(per_seq_sum, g);
+    auto n = torch::matmul(per_seq_n, g);
+    task_sum = p == 0 ? s : task_sum + s;
+    task_n = p == 0 ? n : task_n + n;
+  }
+  auto present = (task_n > 0).to(task_sum.dtype());
   auto per_task = task_sum / task_n.clamp_min(1.0);
   return (per_task * present).sum() / present.sum().clamp_min(1.0);
+}
+
+torch::Tensor MaxOver(const std::vector<torch::Tensor>& x) {
+  if (x.size() == 1) return x[0].max();
+  std::vector<torch::Tensor> maxes;
+  for (const auto& t : x) maxes.push_back(t.max());
+  return torch::stack(maxes).max();
 }
 
 torch::Tensor BatchSoftmaxWeights(const torch::Tensor& x,

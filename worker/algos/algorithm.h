@@ -19,6 +19,14 @@
 // the sequences of one task at a time (LossBatch::task_onehot), give invalid
 // entries weight 0 and rescale to n_valid * softmax.
 //
+// Packed execution (docs/models.md, 'Training'): PackByTask splits a padded
+// batch into parts at the tasks' own agent counts, and every loss runs over a
+// list of parts with each reduction (per-task means, per-task ICQ softmaxes)
+// taken over all parts as over the batch they came from. Pads are invisible
+// to real agents (worker/model/sable.h), so the parts give the padded batch's
+// losses and gradients up to float summation order; the padded batch is the
+// one-part case.
+//
 // Algorithms are stateless apart from their config; not thread-safe only in
 // that LibTorch modules passed in are not.
 #ifndef MTMARL_WORKER_ALGOS_ALGORITHM_H_
@@ -70,6 +78,18 @@ absl::StatusOr<LossBatch> MakeLossBatch(const data::Batch& batch,
 // shuffled among themselves, pads kept after them; kNone: nothing.
 void PermuteAgents(PermutationMode mode, Rng& rng, LossBatch* batch);
 
+// Packed execution: the sequences of `batch` grouped by task, each group
+// keeping only the agent slots that hold a real agent (agent_mask > 0 at some
+// step) in at least one of its sequences, in slot order. Tasks with the same
+// slot set share one part. Kept slots keep their relative order and every
+// sequence of a task keeps the task's slot set, so the decoder's agent order
+// and the ICQ softmax positions are those of the padded batch; dropped slots
+// are pads in every sequence of the part. Rows keep their batch order within
+// a part. Returns {batch} itself when nothing would be dropped. One host
+// sync (the agent mask). With ModelConfig::zero_token_after_pad pads are
+// visible and packing would change the loss: callers use the padded batch.
+std::vector<LossBatch> PackByTask(const LossBatch& batch);
+
 enum class ActionRule {
   kSamplePolicy,  // sample from the masked policy (Oryx; BC default)
   kGreedyPolicy,  // argmax of the masked policy
@@ -90,9 +110,16 @@ class Algorithm {
   virtual bool needs_target() const = 0;
   virtual ActionRule default_action_rule() const = 0;
   // `target` is null iff !needs_target().
-  virtual LossResult Loss(model::SableNetImpl& online,
-                          model::SableNetImpl* target,
-                          const LossBatch& batch) = 0;
+  LossResult Loss(model::SableNetImpl& online, model::SableNetImpl* target,
+                  const LossBatch& batch) {
+    return LossOfParts(online, target, {batch});
+  }
+  // The same loss over the parts of one batch (PackByTask; every sequence of
+  // a task in one part, all parts with the same task_onehot width): the
+  // network runs once per part, the reductions span all parts.
+  virtual LossResult LossOfParts(model::SableNetImpl& online,
+                                 model::SableNetImpl* target,
+                                 const std::vector<LossBatch>& parts) = 0;
 };
 
 // INVALID_ARGUMENT if the model lacks a head the algorithm needs (Oryx: both;
@@ -112,6 +139,9 @@ std::unique_ptr<Algorithm> MakeBc(const AlgoConfig& config,
 
 // sum(x * m) / max(sum(m), 1).
 torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m);
+// The same over parts: sum over parts of sum(x * m), divided once.
+torch::Tensor MaskedMean(const std::vector<torch::Tensor>& x,
+                         const std::vector<torch::Tensor>& m);
 
 // The paper's multi-task objective, (1/M) sum over tasks of each task's
 // loss: the masked mean of x within each task (`groups` [B, K] one-hot of
@@ -120,6 +150,13 @@ torch::Tensor MaskedMean(const torch::Tensor& x, const torch::Tensor& m);
 // weigh an 8-agent task 4x a 2-agent one.
 torch::Tensor TaskMaskedMean(const torch::Tensor& x, const torch::Tensor& m,
                              const torch::Tensor& groups);
+// The same over parts (x[p], m[p], groups[p] of part p; every groups[p] has
+// the same K): per-task sums and counts add up over the parts first.
+torch::Tensor TaskMaskedMean(const std::vector<torch::Tensor>& x,
+                             const std::vector<torch::Tensor>& m,
+                             const std::vector<torch::Tensor>& groups);
+// The largest element over all tensors of `x` (a scalar tensor).
+torch::Tensor MaxOver(const std::vector<torch::Tensor>& x);
 
 // ICQ weights: n_valid(pos) * softmax over the batch axis (dim 0) of x at
 // every other index, invalid entries (m = 0) excluded and weighted 0.

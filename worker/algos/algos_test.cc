@@ -4,7 +4,10 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <map>
 
 #include "common/status_matchers.h"
 #include "worker/algos/algorithm.h"
@@ -16,6 +19,7 @@ namespace {
 using model::ModelConfig;
 using model::QHeadKind;
 using model::SableNet;
+using model::SableNetImpl;
 using ::mtmarl::testing::StatusIs;
 
 TEST(HlGaussTest, MassSumsToOneAndMeanMatchesTarget) {
@@ -531,6 +535,121 @@ TEST_P(AllAlgorithmsTest, TasksWeighEquallyWhateverTheirAgentCount) {
   EXPECT_NEAR(l_mixed, 0.5 * (l_one + l_four),
               1e-5 * std::max(1.0, std::abs(l_mixed)))
       << "one-agent task " << l_one << ", four-agent task " << l_four;
+}
+
+// Packed execution (docs/models.md, 'Training') equals padded-and-masked
+// execution: a batch of three tasks with 2, 4 and 3 real agents, padded to 8
+// slots and shuffled with one permutation of all slots (the sampler's
+// default, so pads sit between real agents), with episode ends and
+// truncations inside the windows. PackByTask runs each task at its own agent
+// count; the loss, every metric and every parameter's gradient match the
+// padded batch's to < 1e-5.
+TEST_P(AllAlgorithmsTest, PackedEqualsPadded) {
+  ModelConfig mc = Model();
+  const int b = 9, t = 6, n = 8;
+  data::Batch batch = RandomBatch(b, t, n, n, mc.obs_width, mc.num_actions, 41);
+  const int real_of_task[3] = {2, 4, 3};
+  const std::vector<int> perm = {5, 0, 7, 2, 1, 6, 3, 4};  // slot k <- perm[k]
+  data::Batch shuffled = batch;
+  for (int s = 0; s < b; ++s) {
+    const int task = s / 3, real = real_of_task[task];
+    shuffled.task_index[s] = task;
+    shuffled.num_valid_agents[s] = real;
+    for (int k = 0; k < t; ++k) {
+      for (int slot = 0; slot < n; ++slot) {
+        const int src = perm[slot];
+        const size_t d = (static_cast<size_t>(s) * t + k) * n + slot,
+                     j = (static_cast<size_t>(s) * t + k) * n + src;
+        const bool is_real = src < real;
+        shuffled.agent_mask[d] = is_real;
+        shuffled.actions[d] = is_real ? batch.actions[j] : 0;
+        shuffled.rewards[d] = is_real ? batch.rewards[j] : 0.f;
+        for (int f = 0; f < mc.obs_width; ++f) {
+          shuffled.obs[d * mc.obs_width + f] =
+              is_real ? batch.obs[j * mc.obs_width + f] : 0.f;
+        }
+        for (int x = 0; x < mc.num_actions; ++x) {
+          shuffled.legal[d * mc.num_actions + x] =
+              is_real ? batch.legal[j * mc.num_actions + x] : x == 0;
+        }
+      }
+    }
+  }
+  ASSERT_OK_AND_ASSIGN(LossBatch lb, MakeLossBatch(shuffled, torch::kCPU));
+  const std::vector<LossBatch> parts = PackByTask(lb);
+  ASSERT_EQ(parts.size(), 3u);
+  std::vector<int64_t> widths;
+  for (const LossBatch& p : parts) {
+    EXPECT_EQ(p.obs.size(0), 3);
+    widths.push_back(p.obs.size(2));
+  }
+  std::sort(widths.begin(), widths.end());
+  EXPECT_EQ(widths, (std::vector<int64_t>{2, 3, 4}));  // no pad computed
+
+  SableNet online(mc), target(mc);
+  online->Initialize(5);
+  target->Initialize(6);
+  {
+    // Larger heads, so that the trunk's contribution is not hidden by the
+    // 0.01 output init.
+    torch::NoGradGuard g;
+    for (SableNet* net : {&online, &target}) {
+      if (!(*net)->policy_head.is_empty())
+        (*net)->policy_head->out->weight.mul_(10.f);
+      if (!(*net)->q_head.is_empty()) (*net)->q_head->out->weight.mul_(10.f);
+    }
+  }
+  AlgoConfig ac;
+  ac.kind = GetParam();
+  ASSERT_OK_AND_ASSIGN(auto algo, MakeAlgorithm(ac, mc));
+  SableNetImpl* tgt = algo->needs_target() ? target.get() : nullptr;
+  auto run = [&](const std::vector<LossBatch>& in,
+                 std::map<std::string, torch::Tensor>* grads) {
+    online->zero_grad();
+    LossResult r = algo->LossOfParts(*online, tgt, in);
+    r.loss.backward();
+    for (const auto& p : online->named_parameters()) {
+      if (p.value().grad().defined())
+        (*grads)[p.key()] = p.value().grad().clone();
+    }
+    return r;
+  };
+  std::map<std::string, torch::Tensor> g_padded, g_packed;
+  const LossResult padded = run({lb}, &g_padded);
+  const LossResult packed = run(parts, &g_packed);
+  EXPECT_NEAR(packed.loss.item<double>(), padded.loss.item<double>(), 1e-5);
+  ASSERT_EQ(packed.metrics.size(), padded.metrics.size());
+  for (size_t i = 0; i < padded.metrics.size(); ++i) {
+    const double want = padded.metrics[i].second.item<double>();
+    EXPECT_NEAR(packed.metrics[i].second.item<double>(), want,
+                1e-5 * std::max(1.0, std::abs(want)))
+        << padded.metrics[i].first;
+  }
+  ASSERT_EQ(g_packed.size(), g_padded.size());
+  double largest = 0, worst = 0;
+  for (const auto& [name, g] : g_padded) {
+    ASSERT_TRUE(g_packed.count(name)) << name;
+    const double diff = (g_packed[name] - g).abs().max().item<double>();
+    EXPECT_LT(diff, 1e-5) << name;
+    largest = std::max(largest, g.abs().max().item<double>());
+    worst = std::max(worst, diff);
+  }
+  EXPECT_GT(largest, 1e-3);  // the gradients are not all ~0
+  std::printf(
+      "packed vs padded: loss %.9g vs %.9g, max |grad diff| %.3g "
+      "(largest |grad| %.3g)\n",
+      packed.loss.item<double>(), padded.loss.item<double>(), worst, largest);
+}
+
+// A batch without pads is its own single part; mask_padding false (pads
+// count as agents, agent_mask 1) packs to the full width too.
+TEST(PackByTaskTest, NothingToDropKeepsTheBatch) {
+  data::Batch batch = RandomBatch(4, 3, 3, 3, 5, 4, 8);
+  for (int s = 0; s < 4; ++s) batch.task_index[s] = s % 2;
+  ASSERT_OK_AND_ASSIGN(LossBatch lb, MakeLossBatch(batch, torch::kCPU));
+  const std::vector<LossBatch> parts = PackByTask(lb);
+  ASSERT_EQ(parts.size(), 1u);
+  EXPECT_TRUE(parts[0].obs.is_same(lb.obs));
 }
 
 INSTANTIATE_TEST_SUITE_P(Algorithms, AllAlgorithmsTest,

@@ -15,21 +15,28 @@ class Bc : public Algorithm {
     return ActionRule::kSamplePolicy;
   }
 
-  LossResult Loss(model::SableNetImpl& online, model::SableNetImpl* /*target*/,
-                  const LossBatch& batch) override {
-    model::SableOutput out =
-        online.Forward(batch.inputs(), /*need_policy=*/true, /*need_q=*/false);
-    const auto a = batch.actions.unsqueeze(-1);
-    const auto& m = batch.agent_mask;
-    auto log_pi = torch::log_softmax(out.logits, -1);
-    auto nll = -log_pi.gather(-1, a).squeeze(-1);
+  LossResult LossOfParts(model::SableNetImpl& online,
+                         model::SableNetImpl* /*target*/,
+                         const std::vector<LossBatch>& parts) override {
+    std::vector<torch::Tensor> nll, masks, tasks, correct;
+    for (const LossBatch& batch : parts) {
+      model::SableOutput out = online.Forward(
+          batch.inputs(), /*need_policy=*/true, /*need_q=*/false);
+      const auto a = batch.actions.unsqueeze(-1);
+      auto log_pi = torch::log_softmax(out.logits, -1);
+      nll.push_back(-log_pi.gather(-1, a).squeeze(-1));
+      masks.push_back(batch.agent_mask);
+      tasks.push_back(batch.task_onehot);
+      torch::NoGradGuard no_grad;
+      correct.push_back(
+          out.logits.argmax(-1).eq(batch.actions).to(batch.agent_mask.dtype()));
+    }
     LossResult r;
     // Mean within each task, then over tasks (each task weighted equally).
-    r.loss = TaskMaskedMean(nll, m, batch.task_onehot);
+    r.loss = TaskMaskedMean(nll, masks, tasks);
     torch::NoGradGuard no_grad;
-    auto correct = out.logits.argmax(-1).eq(batch.actions).to(m.dtype());
     r.metrics = {{"bc_loss", r.loss.detach()},
-                 {"accuracy", MaskedMean(correct, m)}};
+                 {"accuracy", MaskedMean(correct, masks)}};
     return r;
   }
 

@@ -43,6 +43,7 @@ struct Trainer::Impl {
   double best_score = -std::numeric_limits<double>::infinity();
   int64_t best_step = -1;
   Rng perm_rng;
+  bool packed = true;  // train.execution resolved (UsesPackedExecution)
   data::Batch batch;
   std::string last_checkpoint;
 
@@ -59,9 +60,14 @@ struct Trainer::Impl {
     if (options.permute_in_trainer) {
       algos::PermuteAgents(options.algorithm.permutation, perm_rng, &lb);
     }
+    // Packed: each task at its own agent count (docs/models.md, 'Training');
+    // the same losses and gradients as the padded batch up to summation
+    // order.
+    std::vector<algos::LossBatch> parts =
+        packed ? algos::PackByTask(lb) : std::vector<algos::LossBatch>{lb};
     online->zero_grad();
-    algos::LossResult r = algorithm->Loss(
-        *online, target.is_empty() ? nullptr : target.get(), lb);
+    algos::LossResult r = algorithm->LossOfParts(
+        *online, target.is_empty() ? nullptr : target.get(), parts);
     r.loss.backward();
     std::vector<torch::Tensor> sq;
     for (auto& [name, p] : params) {
@@ -187,6 +193,8 @@ absl::StatusOr<std::unique_ptr<Trainer>> Trainer::Create(
   Impl& im = *t->impl_;
   im.options = options;
   im.source = source;
+  im.packed =
+      UsesPackedExecution(options.train, options.model.zero_token_after_pad);
   ASSIGN_OR_RETURN(im.algorithm,
                    algos::MakeAlgorithm(options.algorithm, options.model));
   try {

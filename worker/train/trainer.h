@@ -2,11 +2,12 @@
 //
 // Trainer: the offline training loop for one Sable model and one algorithm
 // (docs/models.md, 'Losses'; docs/sweep-file.md, 'Keys'): batch -> agent
-// permutation -> loss -> global grad-norm clip -> Adam -> Polyak target update,
-// with periodic evaluation (best-checkpoint selection), atomic checkpoints and
-// bit-identical resume on CPU. Owns the online and target networks and the
-// optimiser state; borrows the BatchSource. Not thread-safe (one training loop
-// per Trainer).
+// permutation -> (packed execution: the batch split by task at each task's
+// own agent count, train.execution) -> loss -> global grad-norm clip -> Adam ->
+// Polyak target update, with periodic evaluation (best-checkpoint selection),
+// atomic checkpoints and bit-identical resume on CPU. Owns the online and
+// target networks and the optimiser state; borrows the BatchSource. Not
+// thread-safe (one training loop per Trainer).
 //
 // Checkpoints are worker/checkpoint/checkpoint.h's format; the trainer fills
 // and restores them.
