@@ -169,6 +169,49 @@ TEST(JobSpec, EverySweepKeyIsAJobKey) {
   EXPECT_TRUE(jobspec::JobSweepKeys("resources").empty());
 }
 
+// train.execution: "auto" by default and then absent from the JSON (payloads,
+// job ids and checkpoints keep their bytes); a set value round-trips; packed
+// contradicts zero_token_after_pad; other values are refused.
+TEST(JobSpec, ExecutionKey) {
+  ASSERT_OK_AND_ASSIGN(
+      train::TrainJobConfig c,
+      train::TrainJobConfigFromJson(json{{"env", "lbf"}}, true));
+  EXPECT_EQ(c.train.execution, "auto");
+  EXPECT_FALSE(train::TrainConfigToJson(c.train).contains("execution"));
+  EXPECT_FALSE(train::TrainJobConfigToJson(c)["train"].contains("execution"));
+  ASSERT_OK_AND_ASSIGN(
+      train::TrainJobConfig p,
+      train::TrainJobConfigFromJson(
+          json{{"env", "lbf"}, {"train", {{"execution", "padded"}}}}, true));
+  EXPECT_EQ(p.train.execution, "padded");
+  ASSERT_OK_AND_ASSIGN(
+      train::TrainJobConfig back,
+      train::TrainJobConfigFromJson(train::TrainJobConfigToJson(p), true));
+  EXPECT_EQ(back.train.execution, "padded");
+  EXPECT_THAT(
+      train::TrainJobConfigFromJson(
+          json{{"env", "lbf"}, {"train", {{"execution", "dense"}}}}, true)
+          .status()
+          .message(),
+      HasSubstr("train.execution"));
+  EXPECT_THAT(train::TrainJobConfigFromJson(
+                  json{{"env", "lbf"},
+                       {"train", {{"execution", "packed"}}},
+                       {"ablations", {{"zero_token_after_pad", true}}}},
+                  true)
+                  .status()
+                  .message(),
+              HasSubstr("zero_token_after_pad"));
+  // auto with the ablation is accepted and runs padded.
+  ASSERT_OK_AND_ASSIGN(
+      train::TrainJobConfig z,
+      train::TrainJobConfigFromJson(
+          json{{"env", "lbf"}, {"ablations", {{"zero_token_after_pad", true}}}},
+          true));
+  EXPECT_FALSE(
+      train::UsesPackedExecution(z.train, z.model.zero_token_after_pad));
+}
+
 TEST(JobSpec, OneScalarRule) {
   ASSERT_OK_AND_ASSIGN(
       json j, jobspec::YamlTextToJson("a: yes\nb: no\nc: inf\nd: '5'\ne: 5\n"

@@ -11,9 +11,18 @@
 // chunk length in tokens); norms, softmax and Adam are not counted, so the
 // share is a lower bound.
 //
+// Packed vs padded execution (train.execution, docs/models.md 'Training'):
+// --real-agents 2,4,8 splits the batch evenly into tasks with that many real
+// agents each, padded to --agents slots with pads interleaved (one fixed
+// permutation of the slots, as the sampler's shuffle), and --execution
+// packed,padded times both on that batch (the last column). Without
+// --real-agents every slot is a real agent and the two modes are the same
+// computation.
+//
 //   train_bench [--embed 64,128,512] [--algo oryx|cql|bc] [--agents 4]
 //               [--obs 70] [--actions 5] [--batch 480] [--seq 20]
 //               [--updates 3] [--warmup 1] [--device all|cpu|cuda]
+//               [--real-agents 2,4,8] [--execution packed,padded]
 #include <torch/torch.h>
 
 #include <CLI/CLI.hpp>
@@ -23,32 +32,47 @@
 #include <thread>
 
 #include "absl/strings/str_split.h"
-#include "worker/runtime/allocator.h"
 #include "common/rng.h"
 #include "worker/model/sable.h"
+#include "worker/runtime/allocator.h"
 #include "worker/train/trainer.h"
 
 namespace {
 
 using mtmarl::train::BatchSource;
 
-// One random (but valid) batch, returned every time.
+// One random (but valid) batch, returned every time. `real` empty: every
+// slot is a real agent; else the sequences are split evenly into tasks with
+// real[k] real agents, spread over the n slots by one fixed permutation.
 class FixedBatch : public BatchSource {
  public:
-  FixedBatch(int b, int t, int n, int o, int a) {
+  FixedBatch(int b, int t, int n, int o, int a, const std::vector<int>& real) {
     mtmarl::Rng rng(1);
     batch_.Resize(b, t, n, o, a);
-    for (auto& x : batch_.obs) x = rng.UniformFloat(-1, 1);
+    std::vector<int> perm(n);
+    for (int k = 0; k < n; ++k) perm[k] = k;
+    for (int i = n - 1; i > 0; --i)
+      std::swap(perm[i], perm[rng.Below(static_cast<uint64_t>(i + 1))]);
+    for (int s = 0; s < b; ++s) {
+      const int task = real.empty() ? 0 : s * static_cast<int>(real.size()) / b;
+      batch_.task_index[s] = task;
+      batch_.num_valid_agents[s] = real.empty() ? n : real[task];
+    }
     for (size_t j = 0; j < batch_.actions.size(); ++j) {
-      batch_.actions[j] = static_cast<int32_t>(rng.Below(a));
-      batch_.rewards[j] = rng.UniformFloat(0, 1);
-      batch_.agent_mask[j] = 1;
-      for (int k = 0; k < a; ++k) batch_.legal[j * a + k] = 1;
+      const int s = static_cast<int>(j / (static_cast<size_t>(t) * n));
+      const bool is_real = perm[j % n] < batch_.num_valid_agents[s];
+      for (int f = 0; f < o; ++f)
+        batch_.obs[j * o + f] = is_real ? rng.UniformFloat(-1, 1) : 0.f;
+      batch_.actions[j] = is_real ? static_cast<int32_t>(rng.Below(a)) : 0;
+      batch_.rewards[j] = is_real ? rng.UniformFloat(0, 1) : 0.f;
+      batch_.agent_mask[j] = is_real;
+      for (int k = 0; k < a; ++k) batch_.legal[j * a + k] = is_real || k == 0;
     }
     for (size_t j = 0; j < batch_.terminated.size(); ++j) {
       batch_.terminated[j] = rng.Bernoulli(0.02);
     }
   }
+  int task_of(int s) const { return batch_.task_index[s]; }
   absl::Status Next(mtmarl::data::Batch* out) override {
     *out = batch_;
     return absl::OkStatus();
@@ -101,6 +125,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"train_bench: Sable update time"};
   std::string embeds = "64,128,512", algo = "oryx", device = "all";
+  std::string real_agents, executions = "packed";
   int agents = 4, obs = 70, actions = 5, batch = 480, seq = 20, updates = 3,
       warmup = 1;
   app.add_option("--embed", embeds);
@@ -113,6 +138,11 @@ int main(int argc, char** argv) {
   app.add_option("--updates", updates);
   app.add_option("--warmup", warmup);
   app.add_option("--device", device, "all | cpu | cuda");
+  app.add_option("--real-agents", real_agents,
+                 "tasks' real agent counts, e.g. 2,4,8 (default: all real)");
+  app.add_option("--execution", executions,
+                 "packed and/or padded, e.g. "
+                 "packed,padded (train.execution)");
   CLI11_PARSE(app, argc, argv);
   auto kind = mtmarl::algos::ParseAlgorithm(algo);
   if (!kind.ok()) {
@@ -131,7 +161,34 @@ int main(int argc, char** argv) {
   std::printf(
       "# B=%d T=%d N=%d O=%d A=%d, HL-Gauss Q head (51 bins), H=4, L=1\n",
       batch, seq, agents, obs, actions);
-  FixedBatch source(batch, seq, agents, obs, actions);
+  std::vector<int> real;
+  for (absl::string_view r :
+       absl::StrSplit(real_agents, ',', absl::SkipEmpty())) {
+    real.push_back(std::stoi(std::string(r)));
+    if (real.back() < 1 || real.back() > agents) {
+      std::fprintf(stderr, "--real-agents: each count must be in [1, %d]\n",
+                   agents);
+      return 2;
+    }
+  }
+  if (static_cast<int>(real.size()) > batch) {
+    std::fprintf(stderr, "--real-agents: more tasks than sequences\n");
+    return 2;
+  }
+  std::vector<std::string> modes =
+      absl::StrSplit(executions, ',', absl::SkipEmpty());
+  for (const std::string& m : modes) {
+    if (m != "packed" && m != "padded") {
+      std::fprintf(stderr, "--execution: '%s' is not packed or padded\n",
+                   m.c_str());
+      return 2;
+    }
+  }
+  if (!real.empty()) {
+    std::printf("# real agents per task: %s (padded to N=%d)\n",
+                real_agents.c_str(), agents);
+  }
+  FixedBatch source(batch, seq, agents, obs, actions, real);
   std::map<std::pair<std::string, int>, double> gemm;  // (device, D) -> GF/s
   for (const std::string& dev : devices) {
     for (absl::string_view e : absl::StrSplit(embeds, ',')) {
@@ -142,53 +199,70 @@ int main(int argc, char** argv) {
                   dev.c_str(), batch * seq * agents, d, d, d, gemm[{dev, d}]);
     }
   }
-  std::printf("%-6s %6s %12s %12s %12s %10s %8s\n", "device", "embed", "params",
-              "ms/update", "updates/s", "GFLOP/s", "of_gemm");
+  std::printf("%-6s %6s %12s %12s %12s %10s %8s %9s\n", "device", "embed",
+              "params", "ms/update", "updates/s", "GFLOP/s", "of_gemm",
+              "execution");
   for (const std::string& dev : devices) {
     for (absl::string_view e : absl::StrSplit(embeds, ',')) {
-      mtmarl::train::TrainerOptions o;
-      o.model.obs_width = obs;
-      o.model.num_actions = actions;
-      o.model.embed_dim = std::stoi(std::string(e));
-      o.model.q_head = *kind == mtmarl::algos::AlgorithmKind::kBc
-                           ? mtmarl::model::QHeadKind::kNone
-                           : mtmarl::model::QHeadKind::kHlGauss;
-      o.algorithm.kind = *kind;
-      o.train.device = dev;
-      o.train.batch_size = batch;
-      o.train.seq_len = seq;
-      auto trainer = mtmarl::train::Trainer::Create(o, &source);
-      if (!trainer.ok()) {
-        std::fprintf(stderr, "%s\n", trainer.status().ToString().c_str());
-        return 1;
-      }
-      for (int i = 0; i < warmup; ++i) {
-        if (auto s = (*trainer)->Step(); !s.ok()) {
-          std::fprintf(stderr, "%s\n", s.ToString().c_str());
+      for (const std::string& mode : modes) {
+        mtmarl::train::TrainerOptions o;
+        o.model.obs_width = obs;
+        o.model.num_actions = actions;
+        o.model.embed_dim = std::stoi(std::string(e));
+        o.model.q_head = *kind == mtmarl::algos::AlgorithmKind::kBc
+                             ? mtmarl::model::QHeadKind::kNone
+                             : mtmarl::model::QHeadKind::kHlGauss;
+        o.algorithm.kind = *kind;
+        o.train.device = dev;
+        o.train.batch_size = batch;
+        o.train.seq_len = seq;
+        o.train.execution = mode;
+        auto trainer = mtmarl::train::Trainer::Create(o, &source);
+        if (!trainer.ok()) {
+          std::fprintf(stderr, "%s\n", trainer.status().ToString().c_str());
           return 1;
         }
-      }
-      if (dev == "cuda") torch::cuda::synchronize();
-      const auto t0 = std::chrono::steady_clock::now();
-      for (int i = 0; i < updates; ++i) {
-        if (auto s = (*trainer)->Step(); !s.ok()) {
-          std::fprintf(stderr, "%s\n", s.ToString().c_str());
-          return 1;
+        for (int i = 0; i < warmup; ++i) {
+          if (auto s = (*trainer)->Step(); !s.ok()) {
+            std::fprintf(stderr, "%s\n", s.ToString().c_str());
+            return 1;
+          }
         }
+        if (dev == "cuda") torch::cuda::synchronize();
+        const auto t0 = std::chrono::steady_clock::now();
+        for (int i = 0; i < updates; ++i) {
+          if (auto s = (*trainer)->Step(); !s.ok()) {
+            std::fprintf(stderr, "%s\n", s.ToString().c_str());
+            return 1;
+          }
+        }
+        if (dev == "cuda") torch::cuda::synchronize();
+        const double secs =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
+                .count();
+        // The FLOPs the update computes: packed, each task's sequences at its
+        // own agent count; padded, every sequence at N.
+        double flops = 0;
+        if (real.empty() || mode == "padded") {
+          flops = UpdateFlops((*trainer)->model(), batch, seq, agents,
+                              o.model.embed_dim);
+        } else {
+          std::vector<int64_t> per_task(real.size());
+          for (int s = 0; s < batch; ++s) ++per_task[source.task_of(s)];
+          for (size_t k = 0; k < real.size(); ++k) {
+            flops += UpdateFlops((*trainer)->model(), per_task[k], seq, real[k],
+                                 o.model.embed_dim);
+          }
+        }
+        const double gflops = flops * updates / secs / 1e9;
+        std::printf("%-6s %6d %12lld %12.1f %12.3f %10.1f %7.1f%% %9s\n",
+                    dev.c_str(), o.model.embed_dim,
+                    static_cast<long long>((*trainer)->model().NumParameters()),
+                    1000.0 * secs / updates, updates / secs, gflops,
+                    100.0 * gflops / gemm[{dev, o.model.embed_dim}],
+                    mode.c_str());
+        std::fflush(stdout);
       }
-      if (dev == "cuda") torch::cuda::synchronize();
-      const double secs =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
-              .count();
-      const double gflops = UpdateFlops((*trainer)->model(), batch, seq, agents,
-                                        o.model.embed_dim) *
-                            updates / secs / 1e9;
-      std::printf("%-6s %6d %12lld %12.1f %12.3f %10.1f %7.1f%%\n", dev.c_str(),
-                  o.model.embed_dim,
-                  static_cast<long long>((*trainer)->model().NumParameters()),
-                  1000.0 * secs / updates, updates / secs, gflops,
-                  100.0 * gflops / gemm[{dev, o.model.embed_dim}]);
-      std::fflush(stdout);
     }
   }
   return 0;

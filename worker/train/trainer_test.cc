@@ -7,6 +7,8 @@
 #include <torch/torch.h>
 
 #include <filesystem>
+#include <map>
+#include <tuple>
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
@@ -63,14 +65,17 @@ void ExpectSameModule(torch::nn::Module& a, torch::nn::Module& b) {
   }
 }
 
-class ResumeTest : public ::testing::TestWithParam<algos::AlgorithmKind> {};
+class ResumeTest : public ::testing::TestWithParam<
+                       std::tuple<algos::AlgorithmKind, const char*>> {};
 
 // N updates straight == k updates + checkpoint + fresh process state + resume
-// + N - k updates, bit for bit (CPU).
+// + N - k updates, bit for bit (CPU), in both execution modes (the toy has a
+// pad slot, which packed execution drops).
 TEST_P(ResumeTest, ResumeIsBitIdentical) {
   const std::string dir = TempDir();
   const int n = 6, k = 3;
-  TrainerOptions opts = ToyOptions(GetParam(), dir);
+  TrainerOptions opts = ToyOptions(std::get<0>(GetParam()), dir);
+  opts.train.execution = std::get<1>(GetParam());
   opts.train.updates = n;
   opts.algorithm.permutation = algos::PermutationMode::kAllSlots;
   CoordinationToySource src_a(CoordinationToySource::Behaviour::kRandom, 8, 3,
@@ -112,13 +117,45 @@ TEST_P(ResumeTest, ResumeIsBitIdentical) {
                             straight->model().obs_proj->weight));
 }
 
-INSTANTIATE_TEST_SUITE_P(Algorithms, ResumeTest,
-                         ::testing::Values(algos::AlgorithmKind::kOryx,
-                                           algos::AlgorithmKind::kCql,
-                                           algos::AlgorithmKind::kBc),
-                         [](const auto& info) {
-                           return std::string(algos::AlgorithmName(info.param));
-                         });
+INSTANTIATE_TEST_SUITE_P(
+    Algorithms, ResumeTest,
+    ::testing::Combine(::testing::Values(algos::AlgorithmKind::kOryx,
+                                         algos::AlgorithmKind::kCql,
+                                         algos::AlgorithmKind::kBc),
+                       ::testing::Values("packed", "padded")),
+    [](const auto& info) {
+      return std::string(algos::AlgorithmName(std::get<0>(info.param))) + "_" +
+             std::get<1>(info.param);
+    });
+
+// The first update's loss and gradient norm (before any weight moves) agree
+// between packed and padded execution, and packing is the default.
+TEST(TrainerTest, PackedAndPaddedUpdatesAgree) {
+  EXPECT_TRUE(UsesPackedExecution(TrainConfig(), false));
+  EXPECT_FALSE(UsesPackedExecution(TrainConfig(), true));
+  for (algos::AlgorithmKind kind :
+       {algos::AlgorithmKind::kOryx, algos::AlgorithmKind::kCql,
+        algos::AlgorithmKind::kBc}) {
+    std::map<std::string, Metrics> got;
+    for (const char* mode : {"packed", "padded"}) {
+      TrainerOptions opts = ToyOptions(kind, "", /*pads=*/3);
+      opts.algorithm.permutation = algos::PermutationMode::kAllSlots;
+      opts.train.execution = mode;
+      CoordinationToySource src(CoordinationToySource::Behaviour::kRandom, 8, 3,
+                                9, 3);
+      ASSERT_OK_AND_ASSIGN(auto trainer, Trainer::Create(opts, &src));
+      ASSERT_OK(trainer->Step(&got[mode]));
+    }
+    ASSERT_EQ(got["packed"].size(), got["padded"].size());
+    for (size_t i = 0; i < got["padded"].size(); ++i) {
+      const auto& [key, want] = got["padded"][i];
+      EXPECT_EQ(got["packed"][i].first, key);
+      EXPECT_NEAR(got["packed"][i].second, want,
+                  1e-5 * std::max(1.0, std::abs(want)))
+          << algos::AlgorithmName(kind) << " " << key;
+    }
+  }
+}
 
 TEST(TrainerTest, NanStopsWithClearErrorAndKeepsLastGoodCheckpoint) {
   const std::string dir = TempDir();
