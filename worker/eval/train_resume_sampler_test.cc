@@ -82,48 +82,59 @@ void ExpectSameWeights(model::SableNetImpl& a, model::SableNetImpl& b) {
   }
 }
 
+// In both execution modes: the LBF family pads to 8 agents and this task has
+// 2, so packed execution really drops pads.
 TEST_P(SamplerResumeTest, ResumeIsBitIdentical) {
-  const algos::AlgorithmKind kind = GetParam();
-  const std::string data_dir = *root_ + "/data";
-  const std::string tag = algos::AlgorithmName(kind);
-  // k is a multiple of eval_every: a run also evaluates when it ends, so
-  // stopping at another step adds an evaluation (and may move the best
-  // checkpoint) without changing the weights.
-  const int64_t n = 6, k = 4;
+  for (const char* mode : {"packed", "padded"}) {
+    SCOPED_TRACE(mode);
+    const algos::AlgorithmKind kind = GetParam();
+    const std::string data_dir = *root_ + "/data";
+    const std::string tag =
+        std::string(algos::AlgorithmName(kind)) + "-" + mode;
+    // k is a multiple of eval_every: a run also evaluates when it ends, so
+    // stopping at another step adds an evaluation (and may move the best
+    // checkpoint) without changing the weights.
+    const int64_t n = 6, k = 4;
 
-  TrainJobConfig straight = Job(kind, *root_ + "/straight-" + tag, data_dir, n);
-  ASSERT_OK_AND_ASSIGN(TrainResult s,
-                       RunTraining(straight, nullptr, StopToken()));
-  EXPECT_EQ(s.steps, n);
+    TrainJobConfig straight =
+        Job(kind, *root_ + "/straight-" + tag, data_dir, n);
+    straight.train.execution = mode;
+    ASSERT_OK_AND_ASSIGN(TrainResult s,
+                         RunTraining(straight, nullptr, StopToken()));
+    EXPECT_EQ(s.steps, n);
 
-  TrainJobConfig first = Job(kind, *root_ + "/resumed-" + tag, data_dir, k);
-  ASSERT_OK_AND_ASSIGN(TrainResult f, RunTraining(first, nullptr, StopToken()));
-  EXPECT_EQ(f.steps, k);
-  ASSERT_OK_AND_ASSIGN(auto at_k, checkpoint::LoadModelFromCheckpoint(
-                                      f.last_checkpoint, "cpu", nullptr));
-  TrainJobConfig rest = first;
-  rest.train.updates = n;
-  ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(rest, nullptr, StopToken()));
-  EXPECT_EQ(r.steps, n);
+    TrainJobConfig first = Job(kind, *root_ + "/resumed-" + tag, data_dir, k);
+    first.train.execution = mode;
+    ASSERT_OK_AND_ASSIGN(TrainResult f,
+                         RunTraining(first, nullptr, StopToken()));
+    EXPECT_EQ(f.steps, k);
+    ASSERT_OK_AND_ASSIGN(auto at_k, checkpoint::LoadModelFromCheckpoint(
+                                        f.last_checkpoint, "cpu", nullptr));
+    TrainJobConfig rest = first;
+    rest.train.updates = n;
+    ASSERT_OK_AND_ASSIGN(TrainResult r,
+                         RunTraining(rest, nullptr, StopToken()));
+    EXPECT_EQ(r.steps, n);
 
-  checkpoint::CheckpointInfo si, ri;
-  ASSERT_OK_AND_ASSIGN(auto ws, checkpoint::LoadModelFromCheckpoint(
-                                    s.last_checkpoint, "cpu", &si));
-  ASSERT_OK_AND_ASSIGN(auto wr, checkpoint::LoadModelFromCheckpoint(
-                                    r.last_checkpoint, "cpu", &ri));
-  EXPECT_EQ(si.step, n);
-  EXPECT_EQ(ri.step, n);
-  ExpectSameWeights(*ws, *wr);
-  EXPECT_EQ(s.best_step, r.best_step);
-  EXPECT_EQ(s.best_score, r.best_score);
-  // The updates after the resume did change the weights (the comparison
-  // above is not between two untouched copies).
-  bool changed = false;
-  auto pk = at_k->named_parameters();
-  for (const auto& item : wr->named_parameters()) {
-    if (!torch::equal(item.value(), pk[item.key()])) changed = true;
+    checkpoint::CheckpointInfo si, ri;
+    ASSERT_OK_AND_ASSIGN(auto ws, checkpoint::LoadModelFromCheckpoint(
+                                      s.last_checkpoint, "cpu", &si));
+    ASSERT_OK_AND_ASSIGN(auto wr, checkpoint::LoadModelFromCheckpoint(
+                                      r.last_checkpoint, "cpu", &ri));
+    EXPECT_EQ(si.step, n);
+    EXPECT_EQ(ri.step, n);
+    ExpectSameWeights(*ws, *wr);
+    EXPECT_EQ(s.best_step, r.best_step);
+    EXPECT_EQ(s.best_score, r.best_score);
+    // The updates after the resume did change the weights (the comparison
+    // above is not between two untouched copies).
+    bool changed = false;
+    auto pk = at_k->named_parameters();
+    for (const auto& item : wr->named_parameters()) {
+      if (!torch::equal(item.value(), pk[item.key()])) changed = true;
+    }
+    EXPECT_TRUE(changed);
   }
-  EXPECT_TRUE(changed);
 }
 
 // standardise_obs: the training datasets' z-scores are stored in the
