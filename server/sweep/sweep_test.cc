@@ -376,6 +376,32 @@ dataset: {rollouts: 10}
       StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("task_sampling")));
 }
 
+// train.execution is optional too: absent from the payload unless the file
+// sets it (job ids of existing files stay), and an axis when listed.
+TEST(SweepTest, ExecutionKeyIsOptional) {
+  const std::string base = R"(name: exec
+env: lbf
+algorithms: oryx
+train_tasks: [8x8-2p-2f, 10x10-3p-3f]
+dataset: {rollouts: 10}
+)";
+  ASSERT_OK_AND_ASSIGN(ExpandedSweep plain,
+                       ParseAndExpandSweep(base, "e.yaml", Catalog()));
+  EXPECT_FALSE(plain.cells[0].params["train"].contains("execution"));
+  ASSERT_OK_AND_ASSIGN(
+      ExpandedSweep both,
+      ParseAndExpandSweep(base + "train: {execution: [packed, padded]}\n",
+                          "e.yaml", Catalog()));
+  ASSERT_EQ(both.cells.size(), 2u);
+  EXPECT_NE(both.cells[0].params["train"]["execution"],
+            both.cells[1].params["train"]["execution"]);
+  EXPECT_THAT(
+      ParseAndExpandSweep(base + "train: {execution: dense}\n", "e.yaml",
+                          Catalog())
+          .status(),
+      StatusIs(absl::StatusCode::kInvalidArgument, HasSubstr("execution")));
+}
+
 TEST(DigestTest, KnownVectors) {
   EXPECT_EQ(Sha256Hex(""),
             "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
