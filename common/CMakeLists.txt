@@ -4,8 +4,9 @@ mtmarl_cc_library(NAME mtmarl_common
   DEPS absl::status absl::statusor absl::strings nlohmann_json::nlohmann_json Threads::Threads)
 
 if(MTMARL_BUILD_TESTS)
-  # Test-only helpers (status matchers).
-  mtmarl_cc_library(NAME mtmarl_testing HDRS status_matchers.h DEPS mtmarl_common GTest::gmock)
+  # Test-only helpers (status matchers, the checkout's directory).
+  mtmarl_cc_library(NAME mtmarl_testing HDRS status_matchers.h test_dirs.h
+    DEPS mtmarl_common GTest::gmock)
 endif()
 
 mtmarl_cc_test(NAME common_test SRCS common_test.cc DEPS mtmarl_common)

@@ -90,6 +90,27 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
     if (import_errors_reported.insert(message).second)
       problems->Error(loc, message);
   };
+  // The job that provides one task's dataset (its id: `prefix` + hash of
+  // the payload), shared by every cell and sweep that needs it.
+  auto dataset_job = [&](JobKind kind, const char* prefix, json payload,
+                         std::vector<ExpandedJob>* list) {
+    std::string id = prefix + ShortHash(payload.dump());
+    if (!job_index.count(id)) {
+      ExpandedJob job;
+      job.id = id;
+      job.kind = kind;
+      job.queue = collect_queue;
+      job.axes = json::object();
+      job.payload = std::move(payload);
+      job.payload["job_id"] = id;
+      job.priority = parsed.priority;
+      job.max_error_retries = max_errors;
+      job.max_lost_retries = max_lost;
+      job_index[id] = list->size();
+      list->push_back(std::move(job));
+    }
+    return id;
+  };
   std::vector<size_t> exclude_hits(parsed.excludes.size(), 0);
   std::set<std::pair<int, int>> batch_errors_reported;
   std::set<std::string> cell_errors_reported;
@@ -258,21 +279,9 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
               {"schema", kSchemaVersion}, {"kind", "import"},
               {"env", parsed.env},        {"task", task},
               {"split", "train"},         {"artifact", cell_imports[task]}};
-          const std::string id = "i-" + ShortHash(payload.dump());
-          if (!job_index.count(id)) {
-            ExpandedJob job;
-            job.id = id;
-            job.kind = JobKind::kImport;
-            job.queue = collect_queue;  // never leased: created SUCCEEDED
-            job.axes = json::object();
-            job.payload = std::move(payload);
-            job.payload["job_id"] = id;
-            job.priority = parsed.priority;
-            job.max_error_retries = max_errors;
-            job.max_lost_retries = max_lost;
-            job_index[id] = imports.size();
-            imports.push_back(std::move(job));
-          }
+          // On the collect queue but never leased: created SUCCEEDED.
+          const std::string id =
+              dataset_job(JobKind::kImport, "i-", std::move(payload), &imports);
           deps.push_back(id);
           datasets.push_back({{"task", task},
                               {"import_job", id},
@@ -296,21 +305,8 @@ absl::StatusOr<ExpandedSweep> ExpandSweep(const ParsedSweep& parsed,
         if (!spec_ok(jobspec::CollectSpecFromPayload(payload).status())) {
           continue;
         }
-        std::string id = "c-" + ShortHash(payload.dump());
-        if (!job_index.count(id)) {
-          ExpandedJob job;
-          job.id = id;
-          job.kind = JobKind::kCollect;
-          job.queue = collect_queue;
-          job.axes = json::object();
-          job.payload = std::move(payload);  // not used below
-          job.payload["job_id"] = id;
-          job.priority = parsed.priority;
-          job.max_error_retries = max_errors;
-          job.max_lost_retries = max_lost;
-          job_index[id] = collects.size();
-          collects.push_back(std::move(job));
-        }
+        const std::string id =
+            dataset_job(JobKind::kCollect, "c-", std::move(payload), &collects);
         deps.push_back(id);
         datasets.push_back({{"task", task},
                             {"collect_job", id},

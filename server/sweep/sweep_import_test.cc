@@ -10,6 +10,7 @@
 #include "common/file_util.h"
 #include "common/sha256.h"
 #include "common/status_matchers.h"
+#include "common/test_dirs.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/sweep.h"
@@ -20,10 +21,7 @@ namespace {
 using ::mtmarl::testing::StatusIs;
 using ::testing::HasSubstr;
 
-std::string SourceDir() {
-  const char* dir = std::getenv("MTMARL_SOURCE_DIR");
-  return dir != nullptr ? dir : ".";
-}
+using ::mtmarl::testing::SourceDir;
 
 const TaskCatalog& Catalog() {
   static const StaticTaskCatalog catalog({

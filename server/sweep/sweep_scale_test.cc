@@ -5,6 +5,7 @@
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
+#include "common/test_dirs.h"
 #include "envs/coverage/coverage.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -17,10 +18,7 @@ namespace {
 using ::mtmarl::testing::StatusIs;
 using ::testing::HasSubstr;
 
-std::string SourceDir() {
-  const char* dir = std::getenv("MTMARL_SOURCE_DIR");
-  return dir != nullptr ? dir : ".";
-}
+using ::mtmarl::testing::SourceDir;
 
 constexpr char kSweep[] = R"(name: s
 env: lbf

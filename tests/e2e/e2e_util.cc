@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "common/file_util.h"
+#include "common/test_dirs.h"
 
 namespace mtmarl::e2e {
 
@@ -26,10 +27,7 @@ std::string MakeIsolatedHome(const std::string& prefix) {
   return *dir;
 }
 
-std::string SourceDir() {
-  const char* dir = std::getenv("MTMARL_SOURCE_DIR");
-  return dir != nullptr ? dir : ".";
-}
+std::string SourceDir() { return ::mtmarl::testing::SourceDir(); }
 
 RunResult RunProgram(const std::vector<std::string>& argv, double timeout_s) {
   RunResult r;

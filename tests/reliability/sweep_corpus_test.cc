@@ -13,6 +13,7 @@
 #include "absl/strings/str_split.h"
 #include "common/file_util.h"
 #include "common/status_matchers.h"
+#include "common/test_dirs.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "server/sweep/sweep.h"
@@ -21,10 +22,7 @@
 namespace mtmarl {
 namespace {
 
-std::string SourceDir() {
-  const char* dir = std::getenv("MTMARL_SOURCE_DIR");
-  return dir != nullptr ? dir : ".";
-}
+using ::mtmarl::testing::SourceDir;
 
 std::vector<std::string> CorpusFiles() {
   std::vector<std::string> files;
