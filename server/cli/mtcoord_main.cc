@@ -22,6 +22,7 @@
 #include "common/provenance.h"
 #include "google/protobuf/stubs/common.h"
 #include "grpcpp/grpcpp.h"
+#include "server/console/console.h"
 #include "server/service/auth.h"
 #include "server/service/metrics.h"
 #include "server/service/server.h"
@@ -62,6 +63,8 @@ bool ApplyConfigFile(const std::string& path, ServerConfig* c,
         c->listen = v.as<std::string>();
       else if (key == "metrics_listen")
         c->metrics_listen = v.as<std::string>();
+      else if (key == "http_listen")
+        c->http_listen = v.as<std::string>();
       else if (key == "heartbeat_interval_ms")
         c->heartbeat_interval_ms = v.as<int64_t>();
       else if (key == "lease_ttl_ms")
@@ -200,8 +203,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version",
                        [] { return mtmarl::VersionText("mtcoord"); });
   ServerConfig defaults;
-  std::string config_file, data_dir, listen, metrics_listen, token_file,
-      worker_token_file;
+  std::string config_file, data_dir, listen, metrics_listen, http_listen,
+      token_file, worker_token_file;
   std::string tls_cert, tls_key, tls_ca, synchronous, log_format = "text";
   int64_t heartbeat = 0, ttl = 0, long_poll = 0, reaper = 0, backoff_base = 0,
           backoff_max = 0;
@@ -213,6 +216,8 @@ int main(int argc, char** argv) {
   app.add_option("--listen", listen, "gRPC address (default 127.0.0.1:7070)");
   app.add_option("--metrics-listen", metrics_listen,
                  "Prometheus /metrics address (default off)");
+  app.add_option("--http-listen", http_listen,
+                 "web console address, /metrics beside it (default off)");
   app.add_option(
       "--token-file", token_file,
       "admin bearer token file (chmod 600); else $MTMARL_COORD_TOKEN");
@@ -267,6 +272,7 @@ int main(int argc, char** argv) {
   if (!data_dir.empty()) config.data_dir = data_dir;
   if (!listen.empty()) config.listen = listen;
   if (!metrics_listen.empty()) config.metrics_listen = metrics_listen;
+  if (!http_listen.empty()) config.http_listen = http_listen;
   if (!tls_cert.empty()) config.tls_cert_file = tls_cert;
   if (!tls_key.empty()) config.tls_key_file = tls_key;
   if (!tls_ca.empty()) config.tls_client_ca_file = tls_ca;
@@ -320,6 +326,30 @@ int main(int argc, char** argv) {
     std::printf("mtcoord metrics on http://%s/metrics\n",
                 (*server)->metrics()->address().c_str());
   }
+  // The web console reads the server's Store; it stops before the server.
+  std::unique_ptr<mtmarl::console::ConsoleServer> console;
+  if (!config.http_listen.empty()) {
+    mtmarl::console::ConsoleConfig cc;
+    cc.listen = config.http_listen;
+    cc.admin_token = config.admin_token;
+    cc.worker_token = config.worker_token;
+    cc.tls_cert_file = config.tls_cert_file;
+    cc.tls_key_file = config.tls_key_file;
+    cc.allow_plaintext = config.allow_plaintext;
+    mtmarl::service::CoordMetrics* metrics = (*server)->metrics();
+    cc.metrics_text = [metrics] { return metrics->Render(); };
+    auto started =
+        mtmarl::console::ConsoleServer::Start(cc, (*server)->store());
+    if (!started.ok()) {
+      std::cerr << "mtcoord: " << started.status().message() << "\n";
+      (*server)->Shutdown();
+      (*server)->Wait();
+      return 1;
+    }
+    console = std::move(*started);
+    // Third line only with --http-listen (host:0 picks the port).
+    std::printf("mtcoord console on %s\n", console->url().c_str());
+  }
   std::fflush(stdout);
   std::thread signals([&] {
     int sig = 0;
@@ -328,6 +358,7 @@ int main(int argc, char** argv) {
     (*server)->Shutdown();
   });
   (*server)->Wait();
+  console.reset();
   // Wake the signal thread if Shutdown came from elsewhere.
   pthread_kill(signals.native_handle(), SIGTERM);
   signals.join();

@@ -24,6 +24,9 @@ struct ServerConfig {
   std::string listen = "127.0.0.1:7070";
   // Prometheus /metrics listen address; empty = off.
   std::string metrics_listen;
+  // Web console (and /metrics beside it) listen address; empty = off.
+  // mtcoord starts it (server/console/console.h) once the server is up.
+  std::string http_listen;
   // Lease timing (docs/coordinator.md, 'Worker protocol').
   int64_t heartbeat_interval_ms = 10000;
   int64_t lease_ttl_ms = 60000;
