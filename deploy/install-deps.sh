@@ -14,11 +14,15 @@ PACKAGES=(
   # Storage, common libraries
   libsqlite3-dev sqlite3 libabsl-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libfmt-dev libzstd-dev libssl-dev prometheus-cpp-dev
+  # mtcoord's web console (server/console/): CivetWeb's C++ API
+  libcivetweb-dev
   # Rendering and plots
   libgif-dev libpng-dev gnuplot-nox
   # Tests and benchmarks
   googletest libgtest-dev libgmock-dev libbenchmark-dev python3 python3-numpy python3-zarr
   python3-yaml
+  # The web console's browser test (tests/e2e/console_browser_e2e_test.cc): headless Chromium
+  chromium
   # The TLS / mTLS tests make their self-signed certificates with the openssl CLI
   openssl
   # Benchmark peer (bench/peers/sable_peer.py): Debian's PyTorch 1.13

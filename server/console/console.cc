@@ -27,6 +27,10 @@ namespace {
 
 constexpr char kCookie[] = "mtconsole";
 
+// SameSite=Lax, not Strict: a link to the console from elsewhere (a chat, a
+// report) opens signed in; the console has no state-changing request besides
+// /login, so Lax gives away nothing to cross-site forgery.
+//
 // The session cookie's value for `token`: an HMAC of a fixed label keyed by
 // the token, so the cookie is not the token itself (a leaked cookie does not
 // open the gRPC API) yet needs no server-side session table.
@@ -177,7 +181,7 @@ void ConsoleServer::Impl::Login(mg_connection* conn, bool post) {
         SecretEquals(token, config.worker_token)) {
       const std::string cookie = absl::StrCat(
           "Set-Cookie: ", kCookie, "=", SessionValue(token),
-          "; Path=/; HttpOnly; SameSite=Strict", tls ? "; Secure" : "", "\r\n");
+          "; Path=/; HttpOnly; SameSite=Lax", tls ? "; Secure" : "", "\r\n");
       Send(conn, 303, "text/plain; charset=utf-8", "signed in\n",
            absl::StrCat(cookie, "Location: ", next, "\r\n"));
       return;

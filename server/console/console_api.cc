@@ -109,6 +109,29 @@ absl::StatusOr<v1::GetJobLogsResponse> Logs(store::Store* store,
   return store->GetJobLogs(req);
 }
 
+// {"COLLECT": {"total": n, "done": m}, ...}: done = in a final state.
+absl::StatusOr<std::string> KindProgress(store::Store* store,
+                                         const std::string& sweep_id) {
+  std::string out = "{";
+  for (v1::JobKind kind : {v1::COLLECT, v1::TRAIN, v1::EVAL}) {
+    v1::ListJobsRequest req;
+    req.set_sweep(sweep_id);
+    req.add_kinds(kind);
+    req.set_page_size(1);
+    auto all = store->ListJobs(req);
+    if (!all.ok()) return all.status();
+    for (v1::JobState s :
+         {v1::SUCCEEDED, v1::FAILED, v1::CANCELLED, v1::UPSTREAM_FAILED})
+      req.add_states(s);
+    auto done = store->ListJobs(req);
+    if (!done.ok()) return done.status();
+    absl::StrAppend(&out, kind == v1::COLLECT ? "" : ",", "\"",
+                    v1::JobKind_Name(kind), "\":{\"total\":", all->total(),
+                    ",\"done\":", done->total(), "}");
+  }
+  return out + "}";
+}
+
 absl::StatusOr<std::string> Sweeps(store::Store* store) {
   std::string out = "{\"sweeps\":[";
   v1::ListSweepsRequest req;
@@ -118,7 +141,10 @@ absl::StatusOr<std::string> Sweeps(store::Store* store) {
     auto page = store->ListSweeps(req);
     if (!page.ok()) return page.status();
     for (const auto& s : page->sweeps()) {
-      absl::StrAppend(&out, first ? "" : ",", Json(s));
+      auto kinds = KindProgress(store, s.id());
+      if (!kinds.ok()) return kinds.status();
+      absl::StrAppend(&out, first ? "" : ",", "{\"sweep\":", Json(s),
+                      ",\"kinds\":", *kinds, "}");
       first = false;
     }
     if (page->next_page_token().empty()) break;

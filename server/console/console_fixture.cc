@@ -65,12 +65,16 @@ absl::Status Succeed(store::Store* store, const v1::Assignment& a) {
   }
   if (a.kind() == v1::EVAL) {
     for (const char* task : {"lbf/8x8-2p-2f", "lbf/12x12-4p-5f"}) {
-      auto* x = r.add_results();
-      x->set_task(task);
-      x->set_split(std::string(task) == "lbf/8x8-2p-2f" ? "train" : "test");
-      x->set_metric("return");
-      x->set_value(std::string(task) == "lbf/8x8-2p-2f" ? 0.75 : 0.25);
-      x->set_episodes(320);
+      const bool train = std::string(task) == "lbf/8x8-2p-2f";
+      for (const char* metric : {"return", "normalized_return"}) {
+        auto* x = r.add_results();
+        x->set_task(task);
+        x->set_split(train ? "train" : "test");
+        x->set_metric(metric);
+        x->set_value((train ? 0.75 : 0.25) *
+                     (std::string(metric) == "return" ? 4 : 1));
+        x->set_episodes(320);
+      }
     }
   }
   return store->ReportResult(r).status();

@@ -3,7 +3,8 @@
 // Test fixture of the console tests: fills a Store with two small sweeps,
 // driven through the worker protocol as workers would.
 //   "done": 2 collects, 1 train (metric train/loss at steps 0..4, two
-//           checkpoints), 1 eval (returns on a train and a test task):
+//           checkpoints), 1 eval (return 3 and normalized_return 0.75 on
+//           the train task, 1 and 0.25 on the test task):
 //           every job SUCCEEDED.
 //   "live": seeds 0 and 1, no retries; collects SUCCEEDED, the seed-0 train
 //           RUNNING (train/loss at steps 0..2, log lines), the seed-1 train

@@ -196,7 +196,7 @@ TEST_F(ConsoleTest, LoginSetsAnHttpOnlySessionCookie) {
   ASSERT_EQ(ok.status, 303);
   EXPECT_THAT(ok.headers, HasSubstr("Location: /sweep?id=live"));
   EXPECT_THAT(ok.headers, HasSubstr("HttpOnly"));
-  EXPECT_THAT(ok.headers, HasSubstr("SameSite=Strict"));
+  EXPECT_THAT(ok.headers, HasSubstr("SameSite=Lax"));
   const size_t at = ok.headers.find("mtconsole=");
   ASSERT_NE(at, std::string::npos);
   const std::string cookie =
@@ -234,12 +234,22 @@ TEST_F(ConsoleTest, JsonHoldsWhatTheStoreHolds) {
   StartConsole(ConsoleConfig());
   json sweeps = Get(addr_, "/api/sweeps").Json();
   std::map<std::string, json> by_name;
-  for (const json& s : sweeps["sweeps"]) by_name[s["name"]] = s;
+  std::map<std::string, json> kinds;
+  for (const json& s : sweeps["sweeps"]) {
+    by_name[s["sweep"]["name"]] = s["sweep"];
+    kinds[s["sweep"]["name"]] = s["kinds"];
+  }
   ASSERT_EQ(by_name.size(), 2u);
   EXPECT_EQ(by_name["done"]["status"], "succeeded");
   EXPECT_EQ(by_name["done"]["jobs_by_state"]["SUCCEEDED"], 4);
   EXPECT_EQ(by_name["live"]["jobs_by_state"]["RUNNING"], 1);
   EXPECT_EQ(by_name["live"]["jobs_by_state"]["FAILED"], 1);
+  // Per kind: the live sweep's 2 collects are done, 1 of 2 trains (FAILED)
+  // and 1 of 2 evals (UPSTREAM_FAILED).
+  EXPECT_EQ(kinds["live"]["COLLECT"], json({{"total", 2}, {"done", 2}}));
+  EXPECT_EQ(kinds["live"]["TRAIN"], json({{"total", 2}, {"done", 1}}));
+  EXPECT_EQ(kinds["live"]["EVAL"], json({{"total", 2}, {"done", 1}}));
+  EXPECT_EQ(kinds["done"]["EVAL"], json({{"total", 1}, {"done", 1}}));
 
   json live = Get(addr_, "/api/sweep?id=live").Json();
   std::map<std::string, std::string> state;

@@ -10,6 +10,10 @@ if(TARGET mtctl AND TARGET mtcoord AND TARGET mtworker)
   mtmarl_cc_test(NAME e2e_report_db_test SRCS report_db_e2e_test.cc
     DEPS mtmarl_e2e_util mtmarl_store mtmarl_sweep mtmarl_sha256 LABELS integration
     TIMEOUT 120 NEEDS mtctl mtcoord)
+  # Headless Chromium on mtcoord's web console (skips without chromium).
+  mtmarl_cc_test(NAME e2e_console_browser_test SRCS console_browser_e2e_test.cc
+    DEPS mtmarl_e2e_util mtmarl_console_fixture LABELS integration TIMEOUT 300
+    NEEDS mtctl mtcoord)
   get_property(runs_train GLOBAL PROPERTY MTMARL_WORKER_RUNS_TRAIN)
   if(runs_train)
     mtmarl_cc_test(NAME e2e_pipeline_test SRCS pipeline_e2e_test.cc
