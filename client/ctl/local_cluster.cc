@@ -58,6 +58,7 @@ void ReapIfChild(int pid) {
 absl::Status WriteClusterFile(const ClusterInfo& info) {
   nlohmann::json j;
   j["address"] = info.address;
+  if (!info.console_url.empty()) j["console"] = info.console_url;
   j["data_dir"] = info.data_dir;
   j["processes"] = nlohmann::json::array();
   for (const auto& p : info.processes) {
@@ -225,6 +226,7 @@ absl::StatusOr<ClusterInfo> ReadLocalCluster(const std::string& data_dir) {
   try {
     const nlohmann::json j = nlohmann::json::parse(*text);
     info.address = j.at("address").get<std::string>();
+    info.console_url = j.value("console", "");
     for (const auto& p : j.at("processes")) {
       ProcessInfo pi;
       pi.name = p.at("name").get<std::string>();
@@ -419,6 +421,18 @@ absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
     ProcessInfo p;
     p.name = "mtcoord";
     p.argv = {coord_bin, "--data-dir", dir + "/coord", "--listen", address};
+    // The web console on a second free loopback port, unless the caller
+    // chose one.
+    std::string console_url;
+    if (std::find(config.coordinator_args.begin(),
+                  config.coordinator_args.end(),
+                  "--http-listen") == config.coordinator_args.end()) {
+      auto console_port = PickFreePort();
+      if (!console_port.ok()) return console_port.status();
+      p.argv.push_back("--http-listen");
+      p.argv.push_back(absl::StrCat("127.0.0.1:", *console_port));
+      console_url = absl::StrCat("http://127.0.0.1:", *console_port, "/");
+    }
     p.argv.insert(p.argv.end(), config.coordinator_args.begin(),
                   config.coordinator_args.end());
     p.log = dir + "/logs/mtcoord.log";
@@ -440,6 +454,7 @@ absl::StatusOr<ClusterInfo> StartLocalCluster(const LocalClusterConfig& config,
     }
     if (ready) {
       info.address = address;
+      info.console_url = console_url;
       (void)WriteFileAtomic(PidPath(dir, p.name), absl::StrCat(p.pid, "\n"));
       info.processes.push_back(std::move(p));
       break;

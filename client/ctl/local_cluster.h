@@ -55,6 +55,11 @@ struct ProcessInfo {
 struct ClusterInfo {
   std::string data_dir;
   std::string address;
+  // The coordinator's web console ("http://127.0.0.1:PORT/", mtcoord
+  // --http-listen on a free loopback port; docs/console.md); empty when
+  // coordinator_args pass their own --http-listen or the cluster was started
+  // by an older mtctl.
+  std::string console_url;
   std::vector<ProcessInfo> processes;
   bool already_running = false;
   // `up` on a cluster whose coordinator lives: the workers that had died and

@@ -16,8 +16,9 @@
 // only on loopback (the gRPC API's rule); off loopback without TLS it needs
 // allow_plaintext.
 //
-// Owns the civetweb server and its handler threads; borrows the Store and
-// metrics (they must outlive it). Thread-safe.
+// Owns the civetweb server and its handler threads, and with TLS the
+// TlsFront that terminates it (tls_front.h); borrows the Store and the
+// metrics_text callback's target (they must outlive it). Thread-safe.
 #ifndef MTMARL_SERVER_CONSOLE_CONSOLE_H_
 #define MTMARL_SERVER_CONSOLE_CONSOLE_H_
 

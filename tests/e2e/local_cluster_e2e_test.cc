@@ -173,6 +173,25 @@ TEST_F(LocalClusterE2eTest, UnreachableAndUnauthenticatedCoordinatorExitTwo) {
   RunResult up = Ctl(data_, {"up", "--cpu-workers", "0", "--gpu-workers", "0",
                              "--coordinator-arg=--token-file=" + token});
   ASSERT_EQ(up.exit_code, 0) << up.err;
+  // `up` prints the web console's URL; the console wants the same token.
+  EXPECT_THAT(up.err, HasSubstr("web console at http://127.0.0.1:"));
+  auto cluster = ctl::ReadLocalCluster(data_);
+  ASSERT_TRUE(cluster.ok()) << cluster.status();
+  ASSERT_FALSE(cluster->console_url.empty());
+  const std::string get =
+      "import sys, urllib.request as u\n"
+      "r = u.Request(sys.argv[1] + 'api/sweeps')\n"
+      "if len(sys.argv) > 2: r.add_header('Authorization', 'Bearer ' + "
+      "sys.argv[2])\n"
+      "try: print(u.urlopen(r).status)\n"
+      "except Exception as e: print(e.code)\n";
+  EXPECT_EQ(
+      RunProgram({"/usr/bin/python3", "-c", get, cluster->console_url}).out,
+      "401\n");
+  EXPECT_EQ(RunProgram({"/usr/bin/python3", "-c", get, cluster->console_url,
+                        "s3cret-token-for-test"})
+                .out,
+            "200\n");
   RunResult noauth = Ctl(data_, {"jobs"});
   EXPECT_EQ(noauth.exit_code, 2);
   EXPECT_THAT(noauth.err, HasSubstr("rejected"));

@@ -61,6 +61,7 @@ absl::Status CmdUp(Session& session, const UpOptions& o) {
   rpc::RememberLastCluster(config.data_dir);
   if (session.Json()) {
     json j = {{"address", info.address},
+              {"console", info.console_url},
               {"data_dir", info.data_dir},
               {"already_running", info.already_running},
               {"restarted", info.restarted}};
@@ -74,6 +75,9 @@ absl::Status CmdUp(Session& session, const UpOptions& o) {
   session.err() << (info.already_running ? "local cluster already running at "
                                          : "local cluster up at ")
                 << info.address << " (data dir " << info.data_dir << ")\n";
+  if (!info.console_url.empty()) {
+    session.err() << "web console at " << info.console_url << "\n";
+  }
   if (!info.restarted.empty()) {
     session.err() << "restarted the worker(s) that had died: "
                   << absl::StrJoin(info.restarted, ", ") << "\n";
