@@ -194,6 +194,11 @@ TEST_F(ConsoleBrowserTest, PagesShowTheStoreAndRefuseWithoutTheToken) {
   EXPECT_THAT(sweeps, HasSubstr("data-status=\"succeeded\""));
   EXPECT_THAT(sweeps, HasSubstr("RUNNING 1"));
   EXPECT_THAT(sweeps, HasSubstr("FAILED 1"));
+  // The page polled its JSON again without a reload (each draw counts).
+  std::smatch loaded;
+  ASSERT_TRUE(std::regex_search(sweeps, loaded,
+                                std::regex("data-loaded=\"([0-9]+)\"")));
+  EXPECT_GE(std::stoi(loaded[1]), 2) << "no poll within the virtual 8 s";
 
   const std::string live = Dom("/sweep?id=live");
   std::smatch m;
@@ -230,7 +235,10 @@ TEST_F(ConsoleBrowserTest, PagesShowTheStoreAndRefuseWithoutTheToken) {
                        "results", "--sweep", "done"},
                       &up);
   ASSERT_FALSE(want.is_null()) << up.out << up.err;
-  const std::string results = Dom("/results?id=done");
+  const std::string results =
+      Dom("/results?id=done&prow=algorithm&pcol=algorithm");
+  EXPECT_THAT(results, HasSubstr("<td data-key=\"algorithm\">oryx</td>"));
+  EXPECT_THAT(results, HasSubstr("id=\"pivot\""));
   std::vector<double> shown;
   static const std::regex kMean("data-mean=\"([-0-9.e]+)\"");
   for (auto it = std::sregex_iterator(results.begin(), results.end(), kMean);

@@ -289,6 +289,12 @@ async function curvesPage(main) {
     table(['Group', 'Seeds', 'Last mean'], summary, {id: 'curve-groups'}));
 }
 
+// Result keys are JSON values ("\"oryx\"", "5"); shown without quotes.
+function keyText(v) {
+  if (v === undefined) return '';
+  try { return show(JSON.parse(v)); } catch (e) { return v; }
+}
+
 async function resultsPage(main) {
   const id = param('id');
   const {sweep: s} = await api('sweep?id=' + encodeURIComponent(id));
@@ -305,11 +311,12 @@ async function resultsPage(main) {
   const controls = el('div', {class: 'controls'},
     select('Metric', 'metric', ['normalized_return', 'return'], metric, (v) => { setParam('metric', v); refresh(); }),
     select('Split', 'split', ['test', 'train', 'all'], split, (v) => { setParam('split', v); refresh(); }),
-    select('Per task', 'by_task', ['0', '1'], byTask ? '1' : '0', (v) => { setParam('by_task', v); refresh(); }),
+    select('Tasks', 'by_task', ['averaged', 'per task'], byTask ? 'per task' : 'averaged',
+           (v) => { setParam('by_task', v === 'per task' ? '1' : ''); refresh(); }),
     select('Pivot rows', 'prow', ['', ...keys], pr, (v) => { setParam('prow', v); refresh(); }),
     select('Pivot columns', 'pcol', ['', ...keys], pc, (v) => { setParam('pcol', v); refresh(); }));
   const rows = r.rows.map((x) => el('tr', {'data-mean': x.mean},
-    keys.map((k) => el('td', {'data-key': k}, x.key[k] === undefined ? '' : x.key[k])),
+    keys.map((k) => el('td', {'data-key': k}, keyText(x.key[k]))),
     el('td', {}, x.n), el('td', {class: 'mean'}, fmt(x.mean, 4)), el('td', {}, fmt(x.std, 4)),
     el('td', {}, fmt(x.stderr, 4))));
   const parts = [el('h1', {}, 'Results'), tabs(s.id, '/results'), controls,
@@ -320,8 +327,8 @@ async function resultsPage(main) {
     const rv = [...new Set(r.rows.map((x) => x.key[pr]))].sort();
     const cv = [...new Set(r.rows.map((x) => x.key[pc]))].sort();
     const at = (a, b) => r.rows.filter((x) => x.key[pr] === a && x.key[pc] === b);
-    parts.push(el('h2', {}, 'Pivot'), table([pr + ' \\ ' + pc, ...cv], rv.map((a) => el('tr', {},
-      el('th', {scope: 'row'}, a), cv.map((b) => {
+    parts.push(el('h2', {}, 'Pivot'), table([pr + ' \\ ' + pc, ...cv.map(keyText)], rv.map((a) => el('tr', {},
+      el('th', {scope: 'row'}, keyText(a)), cv.map((b) => {
         const hit = at(a, b);
         return el('td', {}, hit.map((x) => fmt(x.mean, 3) + ' ± ' + fmt(x.stderr, 3)).join('; '));
       }))), {id: 'pivot'}));
