@@ -9,15 +9,23 @@
 // json`. Screenshots at 1280 px and 390 px go to
 // $MTMARL_BINARY_DIR/test-artifacts/console/. Requests without the token are
 // refused. Skips (and says so) only when chromium is not installed.
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <functional>
+#include <mutex>
 #include <regex>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include "common/file_util.h"
 #include "common/status_matchers.h"
@@ -258,6 +266,134 @@ TEST_F(ConsoleBrowserTest, PagesShowTheStoreAndRefuseWithoutTheToken) {
     Screenshot("/curves?id=done", "curves", width);
     Screenshot("/results?id=done", "results", width);
   }
+}
+
+// An HTTP relay between Chromium and the console that runs `hook` once,
+// before it forwards the `nth` request whose path starts with `prefix`. Under
+// Chromium's virtual clock a pending request holds the page's time, so the
+// change the hook makes lands between two polls of the page, at a known
+// point, with no sleeps. One request per connection (it asks the console to
+// close).
+class HookedRelay {
+ public:
+  HookedRelay(int backend_port, std::string prefix, int nth,
+              std::function<void()> hook)
+      : backend_(backend_port),
+        prefix_(std::move(prefix)),
+        nth_(nth),
+        hook_(std::move(hook)) {
+    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in sa{};
+    sa.sin_family = AF_INET;
+    sa.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ::bind(fd_, reinterpret_cast<sockaddr*>(&sa), sizeof(sa));
+    ::listen(fd_, 16);
+    socklen_t len = sizeof(sa);
+    getsockname(fd_, reinterpret_cast<sockaddr*>(&sa), &len);
+    port_ = ntohs(sa.sin_port);
+    acceptor_ = std::thread([this] {
+      while (true) {
+        const int c = ::accept(fd_, nullptr, nullptr);
+        if (c < 0) return;
+        std::lock_guard<std::mutex> lock(mu_);
+        conns_.emplace_back([this, c] { Serve(c); });
+      }
+    });
+  }
+  ~HookedRelay() {
+    ::shutdown(fd_, SHUT_RDWR);
+    ::close(fd_);
+    acceptor_.join();
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto& t : conns_) t.join();
+  }
+  int port() const { return port_; }
+  bool fired() const { return fired_; }
+
+ private:
+  void Serve(int c) {
+    timeval tv{20, 0};
+    setsockopt(c, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+    std::string req;
+    char buf[8192];
+    size_t end;
+    while ((end = req.find("\r\n\r\n")) == std::string::npos) {
+      const ssize_t n = ::read(c, buf, sizeof(buf));
+      if (n <= 0) return (void)::close(c);
+      req.append(buf, n);
+    }
+    std::smatch m;
+    size_t body = 0;
+    const std::string head = req.substr(0, end);
+    if (std::regex_search(
+            head, m,
+            std::regex("Content-Length: *([0-9]+)", std::regex::icase)))
+      body = std::stoul(m[1]);
+    while (req.size() < end + 4 + body) {
+      const ssize_t n = ::read(c, buf, sizeof(buf));
+      if (n <= 0) break;
+      req.append(buf, n);
+    }
+    const size_t sp = req.find(' ');
+    const std::string path = req.substr(sp + 1, req.find(' ', sp + 1) - sp - 1);
+    if (path.rfind(prefix_, 0) == 0) {
+      std::lock_guard<std::mutex> lock(hook_mu_);
+      if (++seen_ == nth_) {
+        hook_();
+        fired_ = true;
+      }
+    }
+    req = std::regex_replace(
+        req, std::regex("\r\nConnection: [^\r]*", std::regex::icase), "");
+    req.insert(req.find("\r\n") + 2, "Connection: close\r\n");
+    const int b = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in sa{};
+    sa.sin_family = AF_INET;
+    sa.sin_port = htons(backend_);
+    sa.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (::connect(b, reinterpret_cast<sockaddr*>(&sa), sizeof(sa)) == 0 &&
+        ::write(b, req.data(), req.size()) ==
+            static_cast<ssize_t>(req.size())) {
+      ssize_t n;
+      while ((n = ::read(b, buf, sizeof(buf))) > 0) (void)::write(c, buf, n);
+    }
+    ::close(b);
+    ::close(c);
+  }
+
+  int backend_, port_ = 0, fd_ = -1;
+  std::string prefix_;
+  int nth_, seen_ = 0;
+  std::function<void()> hook_;
+  std::atomic<bool> fired_{false};
+  std::thread acceptor_;
+  std::mutex mu_, hook_mu_;
+  std::vector<std::thread> conns_;
+};
+
+// The sweep page follows a change without a reload: right before the page's
+// second poll of /api/sweep, `mtctl cancel live` cancels the live sweep's
+// waiting eval; the DOM Chromium dumps at the end shows it CANCELLED, drawn
+// by the same page load (app.js counts its draws in data-loaded).
+TEST_F(ConsoleBrowserTest, SweepPageFollowsTheSweepWithoutReloading) {
+  const int console_port = std::stoi(url_.substr(url_.rfind(':') + 1));
+  int cancel_rc = -1;
+  HookedRelay relay(console_port, "/api/sweep?", 2, [&] {
+    cancel_rc = Ctl(home_ + "/ctl", {"--coordinator", address_, "--token-file",
+                                     token_file_, "cancel", "live"})
+                    .exit_code;
+  });
+  url_ = "http://127.0.0.1:" + std::to_string(relay.port()) + "/";
+  const std::string dom = Dom("/sweep?id=live");
+  ASSERT_TRUE(relay.fired()) << "the page polled /api/sweep only once";
+  EXPECT_EQ(cancel_rc, 0);
+  EXPECT_THAT(dom, HasSubstr("id=\"grid\""));
+  EXPECT_THAT(dom, HasSubstr("data-state=\"CANCELLED\"")) << dom;
+  std::smatch loaded;
+  ASSERT_TRUE(
+      std::regex_search(dom, loaded, std::regex("data-loaded=\"([0-9]+)\"")));
+  // The first draw (before the cancel) and at least the poll after it.
+  EXPECT_GE(std::stoi(loaded[1]), 2);
 }
 
 }  // namespace
