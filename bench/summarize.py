@@ -66,48 +66,119 @@ for task, vals in env.items():
         add(f"env {task} VecEnv (persist) agent-steps/s/core", minmed(vec), "", "",
             f">= {target:.3g}", "yes" if statistics.median(vec) >= target else "no")
 
-# Training: ours vs the PyTorch peer at equal embed, batch, threads.
+# Training: ours vs the PyTorch peer on equal work (the peer's --work equal),
+# same threads, allocator settings and repeats (run_all.sh). One number per
+# process on each side: its mean ms per timed update; min / median over the
+# processes (repeats).
+TRAIN_TARGET = 0.8  # ours <= 0.8x the peer's time at every embed
+MIX_TARGET = 3.0    # packed >= 3x faster than padded on these families' mixes
+MIX_TARGET_FAMILIES = ("rware", "connector")
+
+
+def train_rows(path_glob):
+    """(embed, execution) -> [(ms, params, exec_params)] of train_bench outputs."""
+    rows_ = {}
+    for f in sorted(glob.glob(os.path.join(out, path_glob))):
+        for line in open(f):
+            parts = line.split()
+            if len(parts) >= 5 and parts[0] in ("cpu", "cuda"):
+                mode = parts[7] if len(parts) >= 8 else "packed"
+                exec_params = int(parts[8]) if len(parts) >= 9 else None
+                rows_.setdefault((int(parts[1]), mode), []).append(
+                    (float(parts[3]), int(parts[2]), exec_params))
+    return rows_
+
+
 train, roof, gemm = {}, {}, {}
+for (e, _), vals in train_rows("train_[0-9]*.txt").items():
+    train.setdefault(e, []).extend(v[0] for v in vals)
 for f in sorted(glob.glob(os.path.join(out, "train_[0-9]*.txt"))):
     for line in open(f):
         parts = line.split()
-        if len(parts) >= 5 and parts[0] in ("cpu", "cuda"):
-            train.setdefault(int(parts[1]), []).append(float(parts[3]))
-            if len(parts) >= 7:
-                roof.setdefault(int(parts[1]), []).append(
-                    (float(parts[5]), float(parts[6].rstrip("%"))))
+        if len(parts) >= 7 and parts[0] in ("cpu", "cuda"):
+            roof.setdefault(int(parts[1]), []).append(
+                (float(parts[5]), float(parts[6].rstrip("%"))))
         m = re.match(r"# gemm cpu \[\d+, (\d+)\].*: ([\d.]+) GFLOP/s", line)
         if m:
             gemm.setdefault(int(m.group(1)), []).append(float(m.group(2)))
-def peer_ms_per_update(prefix):
-    """embed -> ms per update of the peer's JSON lines in PREFIX_*.txt."""
-    times = {}
+
+
+def peer_runs(prefix):
+    """embed -> [(ms per update, params, exec_params)] of PREFIX_<embed>_<n>.txt."""
+    runs = {}
     for f in sorted(glob.glob(os.path.join(out, prefix + "_*.txt"))):
         for line in open(f):
             if line.startswith("{"):
                 j = json.loads(line)
-                times.setdefault(j["embed"], []).append(j["ms_per_update_median"])
-    return times
+                ms = j.get("ms_per_update_mean", j["ms_per_update_median"])
+                runs.setdefault(j["embed"], []).append(
+                    (ms, j.get("params"), j.get("exec_params")))
+    return runs
 
 
-peer = peer_ms_per_update("peer")
-for e in sorted(train):
-    ours = statistics.median(train[e])
-    theirs = statistics.median(peer[e]) if e in peer else None
-    add(f"train BC update ms (embed {e})", minmed(train[e], "{:.1f}"),
-        minmed(peer.get(e, []), "{:.1f}") if theirs else "n/a",
-        f"{ours / theirs:.2f}" if theirs else "", "ours <= peer" if theirs else "",
-        ("yes" if ours <= theirs else "no") if theirs else "")
+def params_check(ours, theirs):
+    """'' if both sides count the same parameters, else why not."""
+    o = {(p, x) for _, p, x in ours}
+    t = {(p, x) for _, p, x in theirs}
+    if len(o) == 1 and o == t:
+        return ""
+    return (f"FAIL: params (all, executed) ours {sorted(o)} != peer {sorted(t)}")
 
-# The peer with our programs' heap settings (run_all.sh "peerheap").
-peer_heap = peer_ms_per_update("peerheap")
-for e in sorted(train):
-    if e in peer_heap:
-        ours = statistics.median(train[e])
-        theirs = statistics.median(peer_heap[e])
-        add(f"train BC update ms (embed {e}), peer with our heap settings",
-            minmed(train[e], "{:.1f}"), minmed(peer_heap[e], "{:.1f}"),
-            f"{ours / theirs:.2f}", "", "")
+
+def compare(label, ours_glob, peer_prefix, verdict):
+    ours_runs = {e: v for (e, _), v in train_rows(ours_glob).items()}
+    peer = peer_runs(peer_prefix)
+    for e in sorted(ours_runs):
+        ours = [v[0] for v in ours_runs[e]]
+        if e not in peer:
+            add(f"train BC update ms (embed {e}), {label}", minmed(ours, "{:.1f}"), "n/a")
+            continue
+        theirs = [v[0] for v in peer[e]]
+        ratio = statistics.median(ours) / statistics.median(theirs)
+        bad = params_check(ours_runs[e], peer[e])
+        met = ("yes" if ratio <= TRAIN_TARGET else "no") if verdict else ""
+        add(f"train BC update ms (embed {e}, params {ours_runs[e][0][1]}, executed "
+            f"{ours_runs[e][0][2]}), {label}", minmed(ours, "{:.1f}"),
+            minmed(theirs, "{:.1f}"), f"{ratio:.2f}",
+            f"<= {TRAIN_TARGET}x peer" if verdict else "", bad or met)
+
+
+compare("equal work, our heap settings on both sides", "train_[0-9]*.txt", "peerheap", True)
+compare("equal work, plain glibc on both sides", "trainglibc_[0-9]*.txt", "peer", False)
+
+# Packed vs padded on the training mixes (bench/mixes.py): speedup = padded
+# median / packed median; >= 3x on RWARE and Connector, LBF and SMAX reported.
+mix_tasks = {}
+for f in glob.glob(os.path.join(out, "mix_*_[0-9]*.txt")):
+    fam = re.search(r"mix_(\w+?)_\d+\.txt$", f).group(1)
+    m = re.search(r"# B=(\d+) T=(\d+) N=(\d+).*\n# real agents per task: (\S+)",
+                  open(f).read())
+    if m:
+        mix_tasks[fam] = m.groups()
+for fam in ("rware", "connector", "lbf", "smax"):
+    rows_ = train_rows(f"mix_{fam}_[0-9]*.txt")
+    for e in sorted({e for e, _ in rows_}):
+        packed = [v[0] for v in rows_.get((e, "packed"), [])]
+        padded = [v[0] for v in rows_.get((e, "padded"), [])]
+        if not packed or not padded:
+            continue
+        speedup = statistics.median(padded) / statistics.median(packed)
+        b, t, n, real = mix_tasks.get(fam, ("?",) * 4)
+        verdict = fam in MIX_TARGET_FAMILIES
+        add(f"train {fam} mix BC update ms, packed vs padded (embed {e}; B {b}, T {t}, "
+            f"N_max {n}, real agents {real})", minmed(packed, "{:.1f}"),
+            f"{minmed(padded, '{:.1f}')} (padded)", f"{speedup:.2f}x",
+            f">= {MIX_TARGET:g}x" if verdict else "",
+            ("yes" if speedup >= MIX_TARGET else "no") if verdict else "")
+# The user-facing figure: ours packed vs the peer on the padded batch (it has
+# no packing), RWARE mix, embed 64, our heap settings on both sides.
+rw = train_rows("mix_rware_[0-9]*.txt").get((64, "packed"), [])
+pm = peer_runs("peermix_rware").get(64, [])
+if rw and pm:
+    ours, theirs = [v[0] for v in rw], [v[0] for v in pm]
+    add("train rware mix BC update ms (embed 64), ours packed vs peer padded",
+        minmed(ours, "{:.1f}"), f"{minmed(theirs, '{:.1f}')} (peer, padded)",
+        f"{statistics.median(ours) / statistics.median(theirs):.2f}", "", "")
 
 # Roofline: achieved update FLOP/s vs this CPU's GEMM FLOP/s (same shape).
 for e in sorted(roof):
@@ -252,6 +323,15 @@ if m and 64 in train:
     batch_pts.setdefault(int(m.group(1)), []).extend(train[64])
 grow("train update ms (embed 64)", "batch B",
      [(b, statistics.median(v)) for b, v in batch_pts.items()])
+nmax_pts = {}
+for f in glob.glob(os.path.join(out, "nmax_*_[0-9]*.txt")):
+    nmax = int(re.search(r"nmax_(\d+)_\d+\.txt$", f).group(1))
+    for (e, mode), vals in train_rows(os.path.basename(f)).items():
+        nmax_pts.setdefault(mode, {}).setdefault(nmax, []).extend(v[0] for v in vals)
+for mode in ("packed", "padded"):
+    if mode in nmax_pts:
+        grow(f"train rware mix update ms, {mode} (embed 64; flat = k near 0)", "N_max",
+             [(n, statistics.median(v)) for n, v in nmax_pts[mode].items()])
 task_pts = {}
 for f in glob.glob(os.path.join(out, "sampler_tasks_*.txt")):
     k = int(re.search(r"sampler_tasks_(\d+)", f).group(1))

@@ -8,10 +8,18 @@ researcher would in PyTorch, timed on synthetic batches of the same shape as
 the C++ train_bench. Uses Debian's python3-torch (1.13) with the same number
 of threads, so the ratio ours/theirs isolates framework overhead.
 
+--work equal (the default) does exactly the work the C++ trainer does: the
+zero-initialised SwiGLU blocks are kept as parameters but not run (their
+output and gradients are zero forever, so the C++ model skips them), and a BC
+update has no Q head (the C++ model builds none for BC). --work full is the
+earlier peer: SwiGLU run, Q head evaluated in every update. "params" counts
+every parameter and "exec_params" those of the modules that run;
+bench/summarize.py fails a row whose counts differ from train_bench's.
+
   /usr/bin/python3 bench/peers/sable_peer.py --embed 64 --batch 480 --seq 20 \
       --agents 4 --algo bc --threads 1 --iters 5
 
-Prints one JSON line: {"algo", "embed", "params", "ms_per_update", ...}.
+Prints one JSON line: {"algo", "embed", "params", "ms_per_update_median", ...}.
 """
 import argparse
 import json
@@ -102,9 +110,10 @@ class Head(nn.Module):
 
 
 class Sable(nn.Module):
-    def __init__(self, obs, actions, dim, heads=4, bins=51, scaling=0.8):
+    def __init__(self, obs, actions, dim, heads=4, bins=51, scaling=0.8, run_ffn=True,
+                 q_head=True):
         super().__init__()
-        self.actions, self.bins = actions, bins
+        self.actions, self.bins, self.run_ffn = actions, bins, run_ffn
         self.obs_norm = RMSNorm(obs)
         self.obs_proj = nn.Linear(obs, dim, bias=False)
         self.enc_norm = RMSNorm(dim)
@@ -117,7 +126,10 @@ class Sable(nn.Module):
         self.dec_n1, self.dec_n2, self.dec_n3 = RMSNorm(dim), RMSNorm(dim), RMSNorm(dim)
         self.dec_ffn = SwiGLU(dim)
         self.policy = Head(dim, actions)
-        self.q = Head(dim, actions * bins)
+        self.q = Head(dim, actions * bins) if q_head else None
+
+    def ffn(self, f, x):
+        return x + f(x) if self.run_ffn else x
 
     def forward(self, obs, actions, resets):
         b, t, n, o = obs.shape
@@ -127,7 +139,7 @@ class Sable(nn.Module):
         e = F.gelu(self.obs_proj(self.obs_norm(obs.view(b, c, o))), approximate="tanh")
         x = self.enc_norm(e)
         x1 = self.enc_n1(x + self.enc_msr(x, x, x, enc_decay))
-        rep = self.enc_n2(x1 + self.enc_ffn(x1))
+        rep = self.enc_n2(self.ffn(self.enc_ffn, x1))
         # shifted action tokens: start token at agent 0, else previous agent's action
         onehot = F.one_hot(actions.view(b, c), self.actions + 1).float()
         onehot = torch.roll(onehot, 1, dims=1)
@@ -140,8 +152,9 @@ class Sable(nn.Module):
         r = self.dec_n1(u + self.dec_self(u, u, u, dec_decay))
         cr = self.dec_cross(r, rep, r, dec_decay)
         y = self.dec_n2(rep + cr)
-        u = self.dec_n3(y + self.dec_ffn(y))
-        return self.policy(u).view(b, t, n, -1), self.q(u).view(b, t, n, self.actions, self.bins)
+        u = self.dec_n3(self.ffn(self.dec_ffn, y))
+        q = None if self.q is None else self.q(u).view(b, t, n, self.actions, self.bins)
+        return self.policy(u).view(b, t, n, -1), q
 
 
 def main():
@@ -156,12 +169,19 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--iters", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--work", choices=["equal", "full"], default="equal",
+                    help="equal: skip the zero SwiGLU, no Q head in BC (as the C++ trainer)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    torch.set_num_interop_threads(args.threads)
     torch.manual_seed(0)
-    net = Sable(args.obs, args.actions, args.embed)
+    equal = args.work == "equal"
+    kw = dict(run_ffn=not equal, q_head=not (equal and args.algo == "bc"))
+    net = Sable(args.obs, args.actions, args.embed, **kw)
     params = sum(p.numel() for p in net.parameters())
-    target = Sable(args.obs, args.actions, args.embed) if args.algo == "cql" else None
+    skipped = sum(p.numel() for m in (net.enc_ffn, net.dec_ffn) for p in m.parameters()) \
+        if equal else 0
+    target = Sable(args.obs, args.actions, args.embed, **kw) if args.algo == "cql" else None
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     b, t, n, a = args.batch, args.seq, args.agents, args.actions
     obs = torch.randn(b, t, n, args.obs)
@@ -215,7 +235,10 @@ def main():
     times.sort()
     print(json.dumps({"peer": "pytorch-python", "torch": torch.__version__, "algo": args.algo,
                       "embed": args.embed, "batch": b, "seq": t, "agents": n,
-                      "threads": args.threads, "params": params,
+                      "threads": torch.get_num_threads(),
+                      "interop_threads": torch.get_num_interop_threads(),
+                      "work": args.work, "params": params, "exec_params": params - skipped,
+                      "ms_per_update_mean": 1e3 * sum(times) / len(times),
                       "ms_per_update_min": 1e3 * times[0],
                       "ms_per_update_median": 1e3 * times[len(times) // 2]}))
 
