@@ -6,10 +6,19 @@
 // Roofline: the bench first measures this machine's float32 GEMM rate with
 // the model's dominant shape ([B·T·N, D] x [D, D], same torch threads), then
 // reports each update's achieved FLOP/s and its share of that rate. The
-// update's FLOPs are estimated as 6 · (matrix weights) · tokens (forward +
-// backward of every Linear) plus 3 retentions × 12 · C · D per token (C: the
-// chunk length in tokens); norms, softmax and Adam are not counted, so the
-// share is a lower bound.
+// update's FLOPs are counted from the operations it executes
+// (docs/performance.md, 'How the FLOPs are counted'): 6 · W · tokens for the
+// matrix weights W of the Linear layers that run (the zero-initialised
+// SwiGLU blocks are skipped and W_act is a row lookup, so neither counts),
+// plus, per retention (3) and token, 12 · C · D (C: the chunk length in
+// tokens) and 12 · (D / H) · D more when a window spans several chunks (the
+// carried state). Norms, softmax and Adam are not counted, so the share is a
+// lower bound. Column `params` counts every parameter, `exec_params` those
+// of the modules that run (both are asserted equal to the Python peer's by
+// bench/summarize.py).
+//
+// --threads N sets LibTorch's intra-op and inter-op thread counts (default
+// 0: LibTorch's own default); the peer takes the same flag.
 //
 // Packed vs padded execution (train.execution, docs/models.md 'Training'):
 // --real-agents 2,4,8 splits the batch evenly into tasks with that many real
@@ -23,6 +32,7 @@
 //               [--obs 70] [--actions 5] [--batch 480] [--seq 20]
 //               [--updates 3] [--warmup 1] [--device all|cpu|cuda]
 //               [--real-agents 2,4,8] [--execution packed,padded]
+//               [--threads 0]
 #include <torch/torch.h>
 
 #include <CLI/CLI.hpp>
@@ -103,18 +113,37 @@ double MeasureGemmGflops(int64_t m, int64_t k, int64_t n,
   return 2.0 * m * k * n / best / 1e9;
 }
 
-// Estimated FLOPs of one update (see the header comment).
-double UpdateFlops(mtmarl::model::SableNetImpl& model, int64_t batch,
-                   int64_t seq, int64_t agents, int64_t embed) {
+// Parameters of the modules that never run: the zero-initialised SwiGLU
+// blocks (SableNetImpl::Ffn skips them).
+int64_t SkippedParameters(mtmarl::model::SableNetImpl& model,
+                          bool ffn_zero_init) {
+  int64_t skipped = 0;
+  if (!ffn_zero_init) return 0;
+  for (const auto& p : model.named_parameters()) {
+    if (p.key().find(".ffn.") != std::string::npos)
+      skipped += p.value().numel();
+  }
+  return skipped;
+}
+
+// FLOPs of one update from the operations it executes (see the header).
+double UpdateFlops(mtmarl::model::SableNetImpl& model, bool ffn_zero_init,
+                   int64_t heads, int64_t batch, int64_t seq, int64_t agents,
+                   int64_t embed) {
   double matrix_weights = 0;
-  for (const auto& p : model.parameters()) {
-    if (p.dim() >= 2) matrix_weights += static_cast<double>(p.numel());
+  for (const auto& p : model.named_parameters()) {
+    const std::string& name = p.key();
+    if (p.value().dim() < 2) continue;
+    if (ffn_zero_init && name.find(".ffn.") != std::string::npos) continue;
+    if (name.rfind("act_proj.", 0) == 0) continue;  // embedding lookup
+    matrix_weights += static_cast<double>(p.value().numel());
   }
   const double tokens = static_cast<double>(batch) * seq * agents;
-  const double chunk_tokens =
-      static_cast<double>(model.ChunkSteps(seq, agents)) * agents;
-  return 6.0 * matrix_weights * tokens +
-         3.0 * 12.0 * chunk_tokens * embed * tokens;
+  const int64_t chunk_steps = model.ChunkSteps(seq, agents);
+  const double chunk_tokens = static_cast<double>(chunk_steps) * agents;
+  double per_token = 12.0 * chunk_tokens * embed;
+  if (chunk_steps < seq) per_token += 12.0 * (embed / heads) * embed;
+  return 6.0 * matrix_weights * tokens + 3.0 * per_token * tokens;
 }
 
 }  // namespace
@@ -127,7 +156,7 @@ int main(int argc, char** argv) {
   std::string embeds = "64,128,512", algo = "oryx", device = "all";
   std::string real_agents, executions = "packed";
   int agents = 4, obs = 70, actions = 5, batch = 480, seq = 20, updates = 3,
-      warmup = 1;
+      warmup = 1, threads = 0;
   app.add_option("--embed", embeds);
   app.add_option("--algo", algo);
   app.add_option("--agents", agents);
@@ -143,7 +172,19 @@ int main(int argc, char** argv) {
   app.add_option("--execution", executions,
                  "packed and/or padded, e.g. "
                  "packed,padded (train.execution)");
+  app.add_option("--threads", threads,
+                 "LibTorch intra- and inter-op threads (0: LibTorch's "
+                 "default)");
   CLI11_PARSE(app, argc, argv);
+  if (threads < 0) {
+    std::fprintf(stderr, "--threads must be >= 0\n");
+    return 2;
+  }
+  if (threads > 0) {
+    // Before any parallel work: inter-op threads can be set only once.
+    torch::set_num_threads(threads);
+    torch::set_num_interop_threads(threads);
+  }
   auto kind = mtmarl::algos::ParseAlgorithm(algo);
   if (!kind.ok()) {
     std::fprintf(stderr, "%s\n", std::string(kind.status().message()).c_str());
@@ -155,12 +196,15 @@ int main(int argc, char** argv) {
     devices.push_back("cuda");
   }
   std::printf(
-      "# train_bench: LibTorch %s, %u hw threads, torch threads %d, algo %s\n",
+      "# train_bench: LibTorch %s, %u hw threads, torch threads %d, interop "
+      "threads %d, algo %s\n",
       TORCH_VERSION, std::thread::hardware_concurrency(),
-      torch::get_num_threads(), algo.c_str());
-  std::printf(
-      "# B=%d T=%d N=%d O=%d A=%d, HL-Gauss Q head (51 bins), H=4, L=1\n",
-      batch, seq, agents, obs, actions);
+      torch::get_num_threads(), torch::get_num_interop_threads(), algo.c_str());
+  std::printf("# B=%d T=%d N=%d O=%d A=%d, %s, H=4, L=1\n", batch, seq, agents,
+              obs, actions,
+              *kind == mtmarl::algos::AlgorithmKind::kBc
+                  ? "no Q head (BC)"
+                  : "HL-Gauss Q head (51 bins)");
   std::vector<int> real;
   for (absl::string_view r :
        absl::StrSplit(real_agents, ',', absl::SkipEmpty())) {
@@ -199,9 +243,9 @@ int main(int argc, char** argv) {
                   dev.c_str(), batch * seq * agents, d, d, d, gemm[{dev, d}]);
     }
   }
-  std::printf("%-6s %6s %12s %12s %12s %10s %8s %9s\n", "device", "embed",
+  std::printf("%-6s %6s %12s %12s %12s %10s %8s %9s %12s\n", "device", "embed",
               "params", "ms/update", "updates/s", "GFLOP/s", "of_gemm",
-              "execution");
+              "execution", "exec_params");
   for (const std::string& dev : devices) {
     for (absl::string_view e : absl::StrSplit(embeds, ',')) {
       for (const std::string& mode : modes) {
@@ -242,25 +286,29 @@ int main(int argc, char** argv) {
                 .count();
         // The FLOPs the update computes: packed, each task's sequences at its
         // own agent count; padded, every sequence at N.
+        auto& model = (*trainer)->model();
+        const bool zero_ffn = o.model.ffn_zero_init;
         double flops = 0;
         if (real.empty() || mode == "padded") {
-          flops = UpdateFlops((*trainer)->model(), batch, seq, agents,
-                              o.model.embed_dim);
+          flops = UpdateFlops(model, zero_ffn, o.model.heads, batch, seq,
+                              agents, o.model.embed_dim);
         } else {
           std::vector<int64_t> per_task(real.size());
           for (int s = 0; s < batch; ++s) ++per_task[source.task_of(s)];
           for (size_t k = 0; k < real.size(); ++k) {
-            flops += UpdateFlops((*trainer)->model(), per_task[k], seq, real[k],
-                                 o.model.embed_dim);
+            flops += UpdateFlops(model, zero_ffn, o.model.heads, per_task[k],
+                                 seq, real[k], o.model.embed_dim);
           }
         }
         const double gflops = flops * updates / secs / 1e9;
-        std::printf("%-6s %6d %12lld %12.1f %12.3f %10.1f %7.1f%% %9s\n",
-                    dev.c_str(), o.model.embed_dim,
-                    static_cast<long long>((*trainer)->model().NumParameters()),
-                    1000.0 * secs / updates, updates / secs, gflops,
-                    100.0 * gflops / gemm[{dev, o.model.embed_dim}],
-                    mode.c_str());
+        const int64_t params = model.NumParameters();
+        std::printf(
+            "%-6s %6d %12lld %12.1f %12.3f %10.1f %7.1f%% %9s %12lld\n",
+            dev.c_str(), o.model.embed_dim, static_cast<long long>(params),
+            1000.0 * secs / updates, updates / secs, gflops,
+            100.0 * gflops / gemm[{dev, o.model.embed_dim}], mode.c_str(),
+            static_cast<long long>(params -
+                                   SkippedParameters(model, zero_ffn)));
         std::fflush(stdout);
       }
     }
