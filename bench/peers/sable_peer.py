@@ -169,6 +169,7 @@ def main():
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--iters", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--profile", help="write a profiler Chrome trace of the timed updates")
     ap.add_argument("--work", choices=["equal", "full"], default="equal",
                     help="equal: skip the zero SwiGLU, no Q head in BC (as the C++ trainer)")
     args = ap.parse_args()
@@ -228,10 +229,16 @@ def main():
     for _ in range(args.warmup):
         update()
     times = []
+    prof = torch.autograd.profiler.profile() if args.profile else None
+    if prof:
+        prof.__enter__()
     for _ in range(args.iters):
         start = time.perf_counter()
         update()
         times.append(time.perf_counter() - start)
+    if prof:
+        prof.__exit__(None, None, None)
+        prof.export_chrome_trace(args.profile)
     times.sort()
     print(json.dumps({"peer": "pytorch-python", "torch": torch.__version__, "algo": args.algo,
                       "embed": args.embed, "batch": b, "seq": t, "agents": n,

@@ -18,7 +18,9 @@
 // bench/summarize.py).
 //
 // --threads N sets LibTorch's intra-op and inter-op thread counts (default
-// 0: LibTorch's own default); the peer takes the same flag.
+// 0: LibTorch's own default); the peer takes the same flag. --profile FILE
+// records the timed updates of the last row with LibTorch's profiler (a
+// Chrome trace; the times then include the profiler's overhead).
 //
 // Packed vs padded execution (train.execution, docs/models.md 'Training'):
 // --real-agents 2,4,8 splits the batch evenly into tasks with that many real
@@ -32,13 +34,15 @@
 //               [--obs 70] [--actions 5] [--batch 480] [--seq 20]
 //               [--updates 3] [--warmup 1] [--device all|cpu|cuda]
 //               [--real-agents 2,4,8] [--execution packed,padded]
-//               [--threads 0]
+//               [--threads 0] [--profile trace.json]
+#include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/torch.h>
 
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
 #include <map>
+#include <optional>
 #include <thread>
 
 #include "absl/strings/str_split.h"
@@ -154,7 +158,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "warning: %s\n", s.ToString().c_str());
   CLI::App app{"train_bench: Sable update time"};
   std::string embeds = "64,128,512", algo = "oryx", device = "all";
-  std::string real_agents, executions = "packed";
+  std::string real_agents, executions = "packed", profile;
   int agents = 4, obs = 70, actions = 5, batch = 480, seq = 20, updates = 3,
       warmup = 1, threads = 0;
   app.add_option("--embed", embeds);
@@ -175,6 +179,9 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads,
                  "LibTorch intra- and inter-op threads (0: LibTorch's "
                  "default)");
+  app.add_option("--profile", profile,
+                 "write a LibTorch profiler trace of the last row's timed "
+                 "updates to this file");
   CLI11_PARSE(app, argc, argv);
   if (threads < 0) {
     std::fprintf(stderr, "--threads must be >= 0\n");
@@ -273,6 +280,8 @@ int main(int argc, char** argv) {
           }
         }
         if (dev == "cuda") torch::cuda::synchronize();
+        std::optional<torch::autograd::profiler::RecordProfile> trace;
+        if (!profile.empty()) trace.emplace(profile);  // the last row's wins
         const auto t0 = std::chrono::steady_clock::now();
         for (int i = 0; i < updates; ++i) {
           if (auto s = (*trainer)->Step(); !s.ok()) {
@@ -284,6 +293,7 @@ int main(int argc, char** argv) {
         const double secs =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0)
                 .count();
+        trace.reset();
         // The FLOPs the update computes: packed, each task's sequences at its
         // own agent count; padded, every sequence at N.
         auto& model = (*trainer)->model();
