@@ -44,7 +44,7 @@ std::string Sweep() {
                  : "dataset: {rollouts: [24, 28], quality: all}\n") +
          "collect: {episodes_per_rollout: 2}\n"
          "model: {embed_dim: 16, heads: 1, blocks: 1}\n" +
-         "train: {updates: 300, batch_size: 16, seq_len: 10, eval_every: 30, "
+         "train: {updates: 600, batch_size: 16, seq_len: 10, eval_every: 30, "
          "eval_episodes: 2, checkpoint_every: 30}\n"
          "eval: {episodes: 64, checkpoint: best, on: [test]}\n"
          "retries: {errors: 0, lost: 1000}\n";
@@ -153,11 +153,19 @@ TEST_F(ChaosTest, WorkerAndCoordinatorKillsLeaveTheUndisturbedResults) {
       ASSERT_EQ(again, addr_) << Tail(root_ + "/coord.log");
       continue;
     }
-    const int i = static_cast<int>(rng.Below(workers_.size()));
+    // Kill a worker that runs a job when there is one (jobs are short: a
+    // blind pick often hits an idle worker), else any.
     json running =
         CtlAt(addr_, {"jobs", "--sweep", sweep, "--state", "running"});
-    for (const auto& j : running.is_array() ? running : json::array())
-      killed_while_running += j.value("worker", "") == "w" + std::to_string(i);
+    std::vector<int> busy;
+    for (const auto& j : running.is_array() ? running : json::array()) {
+      for (int w = 0; w < static_cast<int>(workers_.size()); ++w) {
+        if (j.value("worker", "") == "w" + std::to_string(w)) busy.push_back(w);
+      }
+    }
+    const int i = busy.empty() ? static_cast<int>(rng.Below(workers_.size()))
+                               : busy[rng.Below(busy.size())];
+    for (int w : busy) killed_while_running += w == i;
     workers_[i]->Signal(SIGKILL);
     ++worker_killed;
     ASSERT_NO_FATAL_FAILURE(StartSlot(i, rng.Bernoulli(0.5)));
