@@ -206,6 +206,13 @@ void SweepParser::ParseTasks(const YAML::Node& root) {
   if (pool_node) {
     pool = parse_list(pool_node, "train_tasks.pool");
   } else {
+    if (!variant_.empty()) {
+      Error(plan, "train_tasks.plan: " + variant_task_ + " has the '" +
+                      variant_ +
+                      "' observation, but the plan's pool defaults to the "
+                      "env's paper tasks; give a pool of the same variant");
+      return;
+    }
     for (const auto* t : catalog_.TasksOf(out_.env, "train"))
       pool.push_back(t->name);
   }

@@ -188,6 +188,18 @@ dataset: {rollouts: 10}
                                  "'10x10-3p-3f' has the paper's observation "
                                  "but lbf/8x8-2p-2f-grid has the 'grid' "
                                  "observation")));
+  auto planned = ParseAndExpandSweep(R"(name: p
+env: lbf
+algorithms: bc
+train_tasks: {plan: coverage}
+test_tasks: [12x12-4p-5f-grid]
+dataset: {rollouts: 10}
+)",
+                                     "p.yaml", Catalog());
+  EXPECT_THAT(planned, StatusIs(absl::StatusCode::kInvalidArgument,
+                                HasSubstr("p.yaml:4:21: train_tasks.plan: "
+                                          "lbf/12x12-4p-5f-grid has the "
+                                          "'grid' observation")));
   auto test_only = ParseAndExpandSweep(R"(name: t
 env: lbf
 algorithms: bc
