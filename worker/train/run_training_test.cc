@@ -53,22 +53,28 @@ class LayoutSource : public BatchSource {
   Rng rng_{4};
 };
 
-TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
-  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("run_training_test"));
+// A tiny LBF job on one task (reference return 1); tests set the rest.
+TrainJobConfig TinyLbfJob(const std::string& task, const std::string& out_dir) {
   TrainJobConfig cfg;
   cfg.env = "lbf";
-  cfg.train_tasks = {"lbf/8x8-2p-2f"};
-  cfg.algorithm.kind = algos::AlgorithmKind::kOryx;
+  cfg.train_tasks = {task};
   cfg.model.embed_dim = 16;
   cfg.model.heads = 2;
-  cfg.train.updates = 4;
   cfg.train.batch_size = 4;
-  cfg.train.seq_len = 3;
   cfg.train.eval_every = 2;
-  cfg.train.eval_episodes = 4;
   cfg.train.device = "cpu";
-  cfg.out_dir = dir;
-  cfg.reference_returns = {{"lbf/8x8-2p-2f", 1.0}};
+  cfg.out_dir = out_dir;
+  cfg.reference_returns = {{task, 1.0}};
+  return cfg;
+}
+
+TEST(RunTrainingTest, TrainsEvaluatesCheckpointsAndResumes) {
+  ASSERT_OK_AND_ASSIGN(std::string dir, MakeTempDir("run_training_test"));
+  TrainJobConfig cfg = TinyLbfJob("lbf/8x8-2p-2f", dir);
+  cfg.algorithm.kind = algos::AlgorithmKind::kOryx;
+  cfg.train.updates = 4;
+  cfg.train.seq_len = 3;
+  cfg.train.eval_episodes = 4;
   RunOptions run;
   run.source_factory = [](const TrainJobConfig& c,
                           const envs::FamilyLayout& layout)
@@ -158,21 +164,12 @@ TEST(RunTrainingTest, GridObservationTasksTrainAndEvaluate) {
   cc.show_progress = false;
   ASSERT_OK(data::CollectDataset(cc).status());
 
-  TrainJobConfig cfg;
-  cfg.env = "lbf";
-  cfg.train_tasks = {"lbf/8x8-2p-2f-grid"};
+  TrainJobConfig cfg = TinyLbfJob("lbf/8x8-2p-2f-grid", dir + "/train");
   cfg.dataset_dirs = {cc.out_dir};
   cfg.algorithm.kind = algos::AlgorithmKind::kBc;
-  cfg.model.embed_dim = 16;
-  cfg.model.heads = 2;
   cfg.train.updates = 2;
-  cfg.train.batch_size = 4;
   cfg.train.seq_len = 5;
-  cfg.train.eval_every = 2;
   cfg.train.eval_episodes = 2;
-  cfg.train.device = "cpu";
-  cfg.out_dir = dir + "/train";
-  cfg.reference_returns = {{"lbf/8x8-2p-2f-grid", 1.0}};
   ASSERT_OK_AND_ASSIGN(model::ModelConfig m, TrainedModelConfig(cfg));
   EXPECT_EQ(m.obs_width, 3 * 5 * 5);
   ASSERT_OK_AND_ASSIGN(TrainResult r, RunTraining(cfg, nullptr, StopToken()));
